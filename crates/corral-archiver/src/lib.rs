@@ -1,0 +1,1 @@
+//! Archiver: receives episodes and commits them to the dataset.

@@ -1,0 +1,1 @@
+//! The Zenoh bus: sessions, key expressions, typed publish/subscribe/query and liveliness.

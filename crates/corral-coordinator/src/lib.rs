@@ -1,0 +1,1 @@
+//! Coordinator: operator joins, assignment, sessions.

@@ -1,0 +1,1 @@
+//! The corral MCAP dataset format: writer, reader, info.

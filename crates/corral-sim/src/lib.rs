@@ -1,0 +1,1 @@
+//! Simulated robots and tasks on rapier3d.

@@ -1,0 +1,1 @@
+//! Teleop clients: scripted bots and people-facing clients.

@@ -1,0 +1,1 @@
+//! Test support: free ports, timeouts, wiring sessions together.

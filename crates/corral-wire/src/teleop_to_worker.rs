@@ -1,0 +1,101 @@
+//! Operator → worker: actions (latest wins) and session control (reliable).
+
+use serde::{Deserialize, Serialize};
+
+/// One action command. Published on `corral/v1/session/{session_id}/action` with congestion
+/// control Drop and express delivery: a late action is worth less than the next one.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Action {
+    /// Session the action is for (must match the key it was published on).
+    pub session_id: String,
+    /// Episode the operator believes is running; actions for another episode are discarded.
+    pub episode_id: String,
+    /// Operator id as the client claims it. Informational: the dataset takes the operator from
+    /// the coordinator's session.
+    pub operator_id: String,
+    /// Strictly increasing per session; the worker drops stale or reordered actions.
+    pub seq: u64,
+    /// Operator wall clock at send, ns since the Unix epoch.
+    pub sent_at_ns: u64,
+    /// The command itself.
+    pub payload: ActionPayload,
+}
+
+/// The command, in one of the action spaces an embodiment may declare.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum ActionPayload {
+    /// Joint position targets, radians or metres, in the embodiment's joint order. Variant 0.
+    JointPositions(Vec<f64>),
+    /// End-effector delta in the base frame for this control tick. Variant 1.
+    EndEffectorDelta {
+        /// Translation, metres.
+        translation: [f64; 3],
+        /// Rotation as an axis-angle vector, radians.
+        rotation: [f64; 3],
+        /// Gripper command in `[0, 1]` (0 = open, 1 = closed), if the embodiment has one.
+        gripper: Option<f64>,
+    },
+    /// Gripper command alone, `[0, 1]` (0 = open, 1 = closed). Variant 2.
+    Gripper(f64),
+    /// One of `n` discrete choices (e.g. cart-pole push left = 0 / right = 1). Variant 3.
+    Discrete(u32),
+    /// Joint efforts: torques (N·m) or forces (N), in the embodiment's actuator order. Variant 4.
+    JointEfforts(Vec<f64>),
+}
+
+impl ActionPayload {
+    /// Every continuous value in the payload, for NaN/Inf checks.
+    pub fn values(&self) -> Vec<f64> {
+        match self {
+            ActionPayload::JointPositions(v) | ActionPayload::JointEfforts(v) => v.clone(),
+            ActionPayload::EndEffectorDelta {
+                translation,
+                rotation,
+                gripper,
+            } => translation
+                .iter()
+                .chain(rotation.iter())
+                .chain(gripper.iter())
+                .copied()
+                .collect(),
+            ActionPayload::Gripper(g) => vec![*g],
+            ActionPayload::Discrete(_) => Vec::new(),
+        }
+    }
+
+    /// The [`crate::record::ActionKind`] of this payload (`Discrete` reports `n = 0`: the payload
+    /// does not know how many choices there are).
+    pub fn kind(&self) -> crate::record::ActionKind {
+        use crate::record::ActionKind;
+        match self {
+            ActionPayload::JointPositions(_) => ActionKind::JointPositions,
+            ActionPayload::EndEffectorDelta { .. } => ActionKind::EndEffectorDelta,
+            ActionPayload::Gripper(_) => ActionKind::Gripper,
+            ActionPayload::Discrete(_) => ActionKind::Discrete { n: 0 },
+            ActionPayload::JointEfforts(_) => ActionKind::JointEfforts,
+        }
+    }
+}
+
+/// Operator's control of its session, published reliably on
+/// `corral/v1/session/{session_id}/control`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SessionControl {
+    /// Session being controlled.
+    pub session_id: String,
+    /// Operator as the client claims it (checked against the session).
+    pub operator_id: String,
+    /// What to do.
+    pub command: ControlCommand,
+}
+
+/// Commands an operator can give its session.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ControlCommand {
+    /// Start the next episode; the worker answers with `EpisodeStarted`.
+    StartEpisode,
+    /// Abort the running episode and throw the take away (re-record).
+    Discard,
+    /// The operator is done: end the session after the running episode.
+    EndSession,
+}

@@ -1,0 +1,80 @@
+//! Worker → operator: observations (latest wins) and session events (reliable).
+
+use serde::{Deserialize, Serialize};
+
+use crate::record::{CameraImage, EpisodeOutcome, GripperState, RobotState};
+
+/// What the operator sees after each control tick, on `corral/v1/session/{session_id}/obs`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Observation {
+    /// Session.
+    pub session_id: String,
+    /// Running episode.
+    pub episode_id: String,
+    /// Index of the step just taken, from 0.
+    pub step: u32,
+    /// Sequence number of the last action applied (`None` before the first).
+    pub last_action_seq: Option<u64>,
+    /// Episode clock: simulation seconds since the episode started.
+    pub episode_time_s: f64,
+    /// Worker wall clock when the observation was taken, ns since the Unix epoch.
+    pub worker_wall_ns: u64,
+    /// Robot state after the step.
+    pub state: RobotState,
+    /// Gripper state, if any.
+    pub gripper: Option<GripperState>,
+    /// One compressed camera frame, if the embodiment has a camera.
+    pub image: Option<CameraImage>,
+    /// Reward of the step.
+    pub reward: f64,
+    /// Whether the success condition holds now.
+    pub success: bool,
+    /// Whether this was the episode's last step.
+    pub done: bool,
+}
+
+/// Something happened in a session; on `corral/v1/session/{session_id}/event`, reliable.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SessionEvent {
+    /// Session.
+    pub session_id: String,
+    /// Worker wall clock, ns since the Unix epoch.
+    pub at_ns: u64,
+    /// What happened.
+    pub kind: SessionEventKind,
+}
+
+/// Kinds of session event.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum SessionEventKind {
+    /// An episode began; actions must now carry this episode id.
+    EpisodeStarted {
+        /// New episode.
+        episode_id: String,
+        /// Its language instruction.
+        instruction: String,
+        /// Its randomisation seed.
+        seed: u64,
+        /// Index of the episode within the session, from 0.
+        index: u32,
+    },
+    /// An episode ended.
+    EpisodeEnded {
+        /// Episode.
+        episode_id: String,
+        /// How it ended.
+        outcome: EpisodeOutcome,
+        /// Number of steps recorded.
+        steps: u32,
+    },
+    /// A warning for the operator, e.g. the session limit is near.
+    Warning {
+        /// Shown as-is.
+        message: String,
+    },
+    /// The session is over; no further actions are accepted.
+    SessionClosed {
+        /// Why.
+        reason: String,
+    },
+}

@@ -1,0 +1,1 @@
+//! Simulator worker: hosts sessions, runs control loops, streams steps to the archiver.
