@@ -1,1 +1,502 @@
-//! The Zenoh bus: sessions, key expressions, typed publish/subscribe/query and liveliness.
+//! The Zenoh bus: the only crate of corral that touches zenoh.
+//!
+//! It turns a [`BusConfig`] (mode, explicit endpoints, scouting) into a Zenoh session, and offers
+//! typed helpers over [`corral_wire::Message`]: publishers whose QoS is chosen per kind of traffic
+//! ([`Qos`]), latest-value and queued subscribers, queries and queryables, and liveliness tokens
+//! for presence. Malformed bytes on any key are counted, logged once per key, and dropped: a bad
+//! peer can never stop a role.
+//!
+//! ```no_run
+//! # async fn demo() -> Result<(), corral_bus::BusError> {
+//! use corral_bus::{Bus, BusConfig, Qos, keys};
+//! let bus = Bus::open(&BusConfig::client(vec!["tcp/127.0.0.1:7447".into()])).await?;
+//! let events = bus.publisher(&keys::session_event("s1"), Qos::Reliable).await?;
+//! # Ok(()) }
+//! ```
+//!
+//! Zenoh needs a multi-threaded tokio runtime: it panics on `current_thread`.
+
+mod config;
+mod error;
+pub mod keys;
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use corral_wire::{decode, encode, Message};
+use tokio::sync::watch;
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::sample::SampleKind;
+
+pub use config::{free_tcp_endpoint, BusConfig, Mode};
+pub use error::BusError;
+
+/// How a publisher treats its traffic.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Qos {
+    /// Teleop actions and observations: latest wins. Congestion control Drop, express (no
+    /// batching), priority InteractiveHigh. A late sample is worth less than the next one.
+    Teleop,
+    /// Events and anything that must arrive: congestion control Block, reliable, priority Data.
+    /// (Zenoh's Drop silently discards large messages even without congestion, so nothing that
+    /// must arrive is ever sent with it.)
+    Reliable,
+}
+
+/// A message with the key it arrived on and the local wall clock at arrival.
+#[derive(Debug, Clone)]
+pub struct Received {
+    /// Key expression the sample was published on.
+    pub key: String,
+    /// The decoded message.
+    pub message: Message,
+    /// Local wall clock when the sample was decoded, ns since the Unix epoch.
+    pub received_ns: u64,
+}
+
+/// Counts malformed input per key and logs the first occurrence of each.
+#[derive(Debug, Default)]
+pub struct BadInput {
+    total: AtomicU64,
+    per_key: Mutex<HashMap<String, u64>>,
+}
+
+impl BadInput {
+    fn record(&self, key: &str, err: &dyn std::fmt::Display) {
+        self.total.fetch_add(1, Ordering::Relaxed);
+        let Ok(mut map) = self.per_key.lock() else {
+            return;
+        };
+        let n = map.entry(key.to_string()).or_insert(0);
+        *n += 1;
+        if *n == 1 {
+            tracing::warn!(key, error = %err, "dropping malformed message (logged once per key)");
+        }
+    }
+
+    /// Malformed messages dropped so far, over every key.
+    pub fn total(&self) -> u64 {
+        self.total.load(Ordering::Relaxed)
+    }
+}
+
+/// A Zenoh session with corral's typed helpers. Cheap to clone.
+#[derive(Clone)]
+pub struct Bus {
+    session: zenoh::Session,
+    bad_input: Arc<BadInput>,
+}
+
+impl std::fmt::Debug for Bus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Bus")
+            .field("zid", &self.session.zid().to_string())
+            .finish()
+    }
+}
+
+impl Bus {
+    /// Opens a Zenoh session as configured.
+    pub async fn open(config: &BusConfig) -> Result<Bus, BusError> {
+        let zconfig = config.to_zenoh()?;
+        let session = zenoh::open(zconfig).await.map_err(|e| BusError::Open {
+            detail: e.to_string(),
+        })?;
+        Ok(Bus {
+            session,
+            bad_input: Arc::new(BadInput::default()),
+        })
+    }
+
+    /// Malformed-input counters of this session.
+    pub fn bad_input(&self) -> &BadInput {
+        &self.bad_input
+    }
+
+    /// Zenoh id of the session, for logs.
+    pub fn id(&self) -> String {
+        self.session.zid().to_string()
+    }
+
+    /// Declares a publisher with the QoS of its traffic kind.
+    pub async fn publisher(&self, key: &str, qos: Qos) -> Result<Publisher, BusError> {
+        let builder = self.session.declare_publisher(key.to_string());
+        let builder = match qos {
+            Qos::Teleop => builder
+                .congestion_control(CongestionControl::Drop)
+                .priority(Priority::InteractiveHigh)
+                .express(true),
+            Qos::Reliable => builder
+                .congestion_control(CongestionControl::Block)
+                // Reliable is Zenoh's default reliability (the setter is unstable API).
+                .priority(Priority::Data),
+        };
+        let inner = builder.await.map_err(|e| BusError::Declare {
+            what: "publisher",
+            key: key.to_string(),
+            detail: e.to_string(),
+        })?;
+        Ok(Publisher {
+            inner,
+            key: key.to_string(),
+        })
+    }
+
+    /// Subscribes keeping only the latest message (a ring of one). Older unread messages are
+    /// overwritten: the right behaviour for actions and observations.
+    pub async fn subscribe_latest(&self, key: &str) -> Result<Latest, BusError> {
+        let (tx, rx) = watch::channel::<Option<Received>>(None);
+        let bad = self.bad_input.clone();
+        let subscriber = self
+            .session
+            .declare_subscriber(key.to_string())
+            .callback(move |sample| {
+                let key = sample.key_expr().as_str();
+                match decode(&sample.payload().to_bytes()) {
+                    Ok(message) => {
+                        let received = Received {
+                            key: key.to_string(),
+                            message,
+                            received_ns: corral_wire::unix_now_ns(),
+                        };
+                        // send_replace never fails, even with no receiver left.
+                        tx.send_replace(Some(received));
+                    }
+                    Err(e) => bad.record(key, &e),
+                }
+            })
+            .await
+            .map_err(|e| BusError::Declare {
+                what: "subscriber",
+                key: key.to_string(),
+                detail: e.to_string(),
+            })?;
+        Ok(Latest {
+            rx,
+            _subscriber: subscriber,
+        })
+    }
+
+    /// Subscribes with a bounded FIFO of `capacity` messages. When it is full, Zenoh's receive
+    /// path waits (backpressure reaches `Qos::Reliable` publishers); nothing is dropped. Use for
+    /// traffic where every message matters and the consumer keeps up (events).
+    pub async fn subscribe_queue(&self, key: &str, capacity: usize) -> Result<Queue, BusError> {
+        let inner = self
+            .session
+            .declare_subscriber(key.to_string())
+            .with(zenoh::handlers::FifoChannel::new(capacity.max(1)))
+            .await
+            .map_err(|e| BusError::Declare {
+                what: "subscriber",
+                key: key.to_string(),
+                detail: e.to_string(),
+            })?;
+        Ok(Queue {
+            inner,
+            bad_input: self.bad_input.clone(),
+        })
+    }
+
+    /// Sends a query and returns the first reply that decodes.
+    pub async fn query(
+        &self,
+        key: &str,
+        message: &Message,
+        timeout: Duration,
+    ) -> Result<Message, BusError> {
+        let bytes = encode(message)?;
+        let replies = self
+            .session
+            .get(key.to_string())
+            .payload(bytes)
+            .congestion_control(CongestionControl::Block)
+            .timeout(timeout)
+            .await
+            .map_err(|e| BusError::Declare {
+                what: "query",
+                key: key.to_string(),
+                detail: e.to_string(),
+            })?;
+        let mut last_bad = None;
+        while let Ok(reply) = replies.recv_async().await {
+            match reply.into_result() {
+                Ok(sample) => match decode(&sample.payload().to_bytes()) {
+                    Ok(message) => return Ok(message),
+                    Err(e) => {
+                        self.bad_input.record(key, &e);
+                        last_bad = Some(e.to_string());
+                    }
+                },
+                Err(err) => {
+                    last_bad = Some(format!(
+                        "error reply: {}",
+                        String::from_utf8_lossy(&err.payload().to_bytes())
+                    ));
+                }
+            }
+        }
+        match last_bad {
+            Some(detail) => Err(BusError::BadReply {
+                key: key.to_string(),
+                detail,
+            }),
+            None => Err(BusError::NoReply {
+                key: key.to_string(),
+                timeout_ms: u64::try_from(timeout.as_millis()).unwrap_or(u64::MAX),
+            }),
+        }
+    }
+
+    /// Declares a queryable: requests arrive in a bounded FIFO of `capacity` (when full, Zenoh
+    /// holds further queries back — backpressure, nothing dropped).
+    pub async fn queryable(&self, key: &str, capacity: usize) -> Result<Queryable, BusError> {
+        let inner = self
+            .session
+            .declare_queryable(key.to_string())
+            .with(zenoh::handlers::FifoChannel::new(capacity.max(1)))
+            .await
+            .map_err(|e| BusError::Declare {
+                what: "queryable",
+                key: key.to_string(),
+                detail: e.to_string(),
+            })?;
+        Ok(Queryable {
+            inner,
+            key: key.to_string(),
+            bad_input: self.bad_input.clone(),
+        })
+    }
+
+    /// Declares a liveliness token: others see this key alive until the token (or the
+    /// session, or the process) goes away.
+    pub async fn alive(&self, key: &str) -> Result<AliveToken, BusError> {
+        let token = self
+            .session
+            .liveliness()
+            .declare_token(key.to_string())
+            .await
+            .map_err(|e| BusError::Declare {
+                what: "liveliness token",
+                key: key.to_string(),
+                detail: e.to_string(),
+            })?;
+        Ok(AliveToken { _token: token })
+    }
+
+    /// Watches liveliness tokens matching `key_expr`, including those alive already.
+    pub async fn watch_alive(&self, key_expr: &str) -> Result<AliveWatch, BusError> {
+        let inner = self
+            .session
+            .liveliness()
+            .declare_subscriber(key_expr.to_string())
+            .history(true)
+            .with(zenoh::handlers::FifoChannel::new(1024))
+            .await
+            .map_err(|e| BusError::Declare {
+                what: "liveliness subscriber",
+                key: key_expr.to_string(),
+                detail: e.to_string(),
+            })?;
+        Ok(AliveWatch { inner })
+    }
+
+    /// Closes the session: tokens disappear, declarations are undone.
+    pub async fn close(&self) {
+        if let Err(e) = self.session.close().await {
+            tracing::debug!(error = %e, "closing zenoh session");
+        }
+    }
+}
+
+/// A typed publisher.
+#[derive(Debug)]
+pub struct Publisher {
+    inner: zenoh::pubsub::Publisher<'static>,
+    key: String,
+}
+
+impl Publisher {
+    /// Encodes and publishes a message.
+    pub async fn put(&self, message: &Message) -> Result<(), BusError> {
+        let bytes = encode(message)?;
+        self.put_bytes(bytes).await
+    }
+
+    /// Publishes bytes as they are (benchmarks and foreign-client tests).
+    pub async fn put_bytes(&self, bytes: Vec<u8>) -> Result<(), BusError> {
+        self.inner.put(bytes).await.map_err(|e| BusError::Publish {
+            key: self.key.clone(),
+            detail: e.to_string(),
+        })
+    }
+
+    /// Key expression of the publisher.
+    pub fn key(&self) -> &str {
+        &self.key
+    }
+}
+
+/// Latest-value subscription: [`Latest::changed`] waits for a message newer than the last one
+/// seen, [`Latest::take`] returns it if there is one.
+#[derive(Debug)]
+pub struct Latest {
+    rx: watch::Receiver<Option<Received>>,
+    _subscriber: zenoh::pubsub::Subscriber<()>,
+}
+
+impl Latest {
+    /// The newest message not yet seen, without waiting.
+    pub fn take(&mut self) -> Option<Received> {
+        match self.rx.has_changed() {
+            Ok(true) => self.rx.borrow_and_update().clone(),
+            _ => None,
+        }
+    }
+
+    /// Waits for a message not yet seen and returns it. `None` if the subscription is gone.
+    pub async fn changed(&mut self) -> Option<Received> {
+        loop {
+            if self.rx.changed().await.is_err() {
+                return None;
+            }
+            if let Some(received) = self.rx.borrow_and_update().clone() {
+                return Some(received);
+            }
+        }
+    }
+}
+
+/// Queued subscription with a stated bound; see [`Bus::subscribe_queue`].
+#[derive(Debug)]
+pub struct Queue {
+    inner: zenoh::pubsub::Subscriber<FifoChannelHandler<zenoh::sample::Sample>>,
+    bad_input: Arc<BadInput>,
+}
+
+impl Queue {
+    /// Next message that decodes (malformed ones are counted and skipped); `None` once the
+    /// session is closed.
+    pub async fn recv(&mut self) -> Option<Received> {
+        loop {
+            let sample = self.inner.recv_async().await.ok()?;
+            if let Some(received) = self.decode(&sample) {
+                return Some(received);
+            }
+        }
+    }
+
+    /// Next queued message, without waiting.
+    pub fn try_recv(&mut self) -> Option<Received> {
+        loop {
+            let sample = self.inner.try_recv().ok()??;
+            if let Some(received) = self.decode(&sample) {
+                return Some(received);
+            }
+        }
+    }
+
+    fn decode(&self, sample: &zenoh::sample::Sample) -> Option<Received> {
+        let key = sample.key_expr().as_str();
+        match decode(&sample.payload().to_bytes()) {
+            Ok(message) => Some(Received {
+                key: key.to_string(),
+                message,
+                received_ns: corral_wire::unix_now_ns(),
+            }),
+            Err(e) => {
+                self.bad_input.record(key, &e);
+                None
+            }
+        }
+    }
+}
+
+/// A queryable; see [`Bus::queryable`].
+#[derive(Debug)]
+pub struct Queryable {
+    inner: zenoh::query::Queryable<FifoChannelHandler<zenoh::query::Query>>,
+    key: String,
+    bad_input: Arc<BadInput>,
+}
+
+impl Queryable {
+    /// Next request whose payload decodes. Malformed requests are answered with an error
+    /// reply, counted and skipped. `None` once the session is closed.
+    pub async fn recv(&self) -> Option<Request> {
+        loop {
+            let query = self.inner.recv_async().await.ok()?;
+            let decoded = match query.payload() {
+                Some(p) => decode(&p.to_bytes()),
+                None => Err(corral_wire::WireError::MissingHeader { len: 0 }),
+            };
+            match decoded {
+                Ok(message) => return Some(Request { query, message }),
+                Err(e) => {
+                    self.bad_input.record(&self.key, &e);
+                    if let Err(reply_err) = query.reply_err(e.to_string()).await {
+                        tracing::debug!(error = %reply_err, "error reply not sent");
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// One request to a queryable.
+#[derive(Debug)]
+pub struct Request {
+    query: zenoh::query::Query,
+    /// The decoded request.
+    pub message: Message,
+}
+
+impl Request {
+    /// Replies with a message.
+    pub async fn reply(self, message: &Message) -> Result<(), BusError> {
+        let key = self.query.key_expr().clone();
+        let bytes = encode(message)?;
+        self.query
+            .reply(key.clone(), bytes)
+            .await
+            .map_err(|e| BusError::Publish {
+                key: key.to_string(),
+                detail: e.to_string(),
+            })
+    }
+}
+
+/// A liveliness token; presence ends when it is dropped.
+#[derive(Debug)]
+pub struct AliveToken {
+    _token: zenoh::liveliness::LivelinessToken,
+}
+
+/// A change of presence.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Presence {
+    /// A token appeared (key of the token).
+    Joined(String),
+    /// A token went away: dropped, session closed, or the process died.
+    Left(String),
+}
+
+/// A liveliness watch; see [`Bus::watch_alive`].
+#[derive(Debug)]
+pub struct AliveWatch {
+    inner: zenoh::pubsub::Subscriber<FifoChannelHandler<zenoh::sample::Sample>>,
+}
+
+impl AliveWatch {
+    /// Next change of presence; `None` once the session is closed.
+    pub async fn recv(&self) -> Option<Presence> {
+        let sample = self.inner.recv_async().await.ok()?;
+        let key = sample.key_expr().as_str().to_string();
+        Some(match sample.kind() {
+            SampleKind::Put => Presence::Joined(key),
+            SampleKind::Delete => Presence::Left(key),
+        })
+    }
+}

@@ -1,1 +1,267 @@
-//! Simulator worker: hosts sessions, runs control loops, streams steps to the archiver.
+//! The simulator worker: hosts many operator sessions at once, runs each at its control rate,
+//! applies the latest action, publishes an observation every tick, records every step, and
+//! hands finished episodes to the archiver with acknowledgement.
+//!
+//! ```no_run
+//! # async fn demo() -> Result<(), corral_worker::WorkerError> {
+//! use corral_worker::{run, WorkerConfig};
+//! let config = WorkerConfig::new("w1", corral_bus::BusConfig::client(vec!["tcp/127.0.0.1:7447".into()]));
+//! run(config, std::future::pending()).await?;
+//! # Ok(()) }
+//! ```
+//!
+//! Data path inside a worker:
+//! - actions arrive on a latest-value slot (a ring of one): the control loop reads the newest at
+//!   each tick; stale or reordered sequence numbers, wrong episodes, NaN and out-of-bounds
+//!   actions are rejected before they reach physics;
+//! - observations go out with the teleop QoS (drop, express);
+//! - finished episodes go to a bounded upload queue ([`UPLOAD_QUEUE_EPISODES`]); when it is full
+//!   a session waits before starting its next episode, so nothing recorded is ever dropped.
+
+mod error;
+mod session;
+mod uploader;
+
+use std::collections::HashMap;
+use std::future::Future;
+use std::time::Duration;
+
+use corral_bus::{keys, Bus, BusConfig};
+use corral_wire::coordinator_to_worker::{OpenSession, OpenSessionReply};
+use corral_wire::worker_to_coordinator::WorkerHello;
+use corral_wire::Message;
+use tokio::sync::mpsc;
+use tokio_util::sync::CancellationToken;
+
+pub use error::WorkerError;
+
+/// Finished episodes waiting for the archiver's acknowledgement, per worker.
+pub const UPLOAD_QUEUE_EPISODES: usize = 64;
+
+/// Worker settings.
+#[derive(Debug, Clone)]
+pub struct WorkerConfig {
+    /// Unique id in the fleet (used in key expressions: letters, digits, `-`, `_`, `.`).
+    pub worker_id: String,
+    /// Sessions hosted at once.
+    pub capacity: u32,
+    /// How to join the bus.
+    pub bus: BusConfig,
+    /// How long one commit attempt may wait for the archiver.
+    pub commit_timeout: Duration,
+    /// How long, after shutdown is requested, the worker keeps trying to deliver episodes.
+    pub drain_timeout: Duration,
+}
+
+impl WorkerConfig {
+    /// Defaults: capacity 4, commit timeout 30 s, drain 10 s.
+    pub fn new(worker_id: &str, bus: BusConfig) -> WorkerConfig {
+        WorkerConfig {
+            worker_id: worker_id.to_string(),
+            capacity: 4,
+            bus,
+            commit_timeout: Duration::from_secs(30),
+            drain_timeout: Duration::from_secs(10),
+        }
+    }
+}
+
+/// What a worker did, returned when it stops.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct WorkerReport {
+    /// Sessions hosted.
+    pub sessions: u32,
+    /// Episodes the archiver confirmed.
+    pub episodes_committed: u32,
+    /// Episodes still undelivered at shutdown.
+    pub episodes_undelivered: u32,
+}
+
+/// Runs a worker until `shutdown` resolves.
+pub async fn run(
+    config: WorkerConfig,
+    shutdown: impl Future<Output = ()> + Send,
+) -> Result<WorkerReport, WorkerError> {
+    if !keys::is_valid_id(&config.worker_id) {
+        return Err(WorkerError::Config(format!(
+            "worker id `{}` must be 1-128 letters, digits, `-`, `_` or `.`",
+            config.worker_id
+        )));
+    }
+    if config.capacity == 0 {
+        return Err(WorkerError::Config("capacity must be at least 1".into()));
+    }
+    let bus = Bus::open(&config.bus).await?;
+    let control = bus
+        .queryable(&keys::worker_control(&config.worker_id), 16)
+        .await?;
+    let _alive = bus.alive(&keys::alive_worker(&config.worker_id)).await?;
+
+    let cancel = CancellationToken::new();
+    let (upload_tx, upload_rx) = mpsc::channel(UPLOAD_QUEUE_EPISODES);
+    let uploader = tokio::spawn(uploader::run(
+        bus.clone(),
+        upload_rx,
+        config.commit_timeout,
+    ));
+    let (done_tx, mut done_rx) = mpsc::channel::<String>(64);
+    let hello_task = tokio::spawn(announce(bus.clone(), config.clone(), cancel.clone()));
+
+    let mut sessions: HashMap<String, CancellationToken> = HashMap::new();
+    let mut tasks = tokio::task::JoinSet::new();
+    let mut report = WorkerReport::default();
+    tokio::pin!(shutdown);
+    loop {
+        tokio::select! {
+            () = &mut shutdown => break,
+            Some(done) = done_rx.recv() => { sessions.remove(&done); }
+            request = control.recv() => {
+                let Some(request) = request else { break };
+                let reply = match &request.message {
+                    Message::OpenSession(open) => {
+                        let reply = open_session(&config, &bus, open, &sessions);
+                        match reply {
+                            Ok(()) => {
+                                let session_cancel = cancel.child_token();
+                                let id = open.assignment.session_id.clone();
+                                sessions.insert(id.clone(), session_cancel.clone());
+                                report.sessions += 1;
+                                let ctx = session::SessionContext {
+                                    bus: bus.clone(),
+                                    worker_id: config.worker_id.clone(),
+                                    open: open.clone(),
+                                    upload: upload_tx.clone(),
+                                    cancel: session_cancel,
+                                };
+                                let done_tx = done_tx.clone();
+                                tasks.spawn(async move {
+                                    if let Err(e) = session::run(ctx).await {
+                                        tracing::warn!(session = %id, error = %e, "session ended with an error");
+                                    }
+                                    // The worker loop may be gone at shutdown; nothing to tell then.
+                                    let _ = done_tx.send(id).await;
+                                });
+                                Message::OpenSessionReply(OpenSessionReply::Opened)
+                            }
+                            Err(reason) => Message::OpenSessionReply(OpenSessionReply::Refused { reason }),
+                        }
+                    }
+                    Message::CloseSession(close) => {
+                        if let Some(token) = sessions.get(&close.session_id) {
+                            tracing::info!(session = %close.session_id, reason = %close.reason, "closing session on request");
+                            token.cancel();
+                        }
+                        Message::Ack
+                    }
+                    other => Message::Refused { reason: format!("worker control does not accept {}", other.kind()) },
+                };
+                if let Err(e) = request.reply(&reply).await {
+                    tracing::warn!(error = %e, "control reply not sent");
+                }
+            }
+        }
+    }
+
+    // Stop sessions (running episodes are aborted), then give the uploader time to deliver.
+    cancel.cancel();
+    while tasks.join_next().await.is_some() {}
+    drop(upload_tx);
+    hello_task.abort();
+    match tokio::time::timeout(config.drain_timeout, uploader).await {
+        Ok(Ok(stats)) => {
+            report.episodes_committed = stats.committed;
+            report.episodes_undelivered = stats.undelivered;
+        }
+        Ok(Err(e)) => tracing::warn!(error = %e, "uploader task failed"),
+        Err(_) => tracing::warn!("episodes still undelivered after the drain timeout"),
+    }
+    bus.close().await;
+    Ok(report)
+}
+
+/// Checks whether a session can be opened here; `Err(reason)` is sent back to the coordinator.
+fn open_session(
+    config: &WorkerConfig,
+    _bus: &Bus,
+    open: &OpenSession,
+    sessions: &HashMap<String, CancellationToken>,
+) -> Result<(), String> {
+    let a = &open.assignment;
+    if !keys::is_valid_id(&a.session_id) {
+        return Err(format!("invalid session id `{}`", a.session_id));
+    }
+    if sessions.contains_key(&a.session_id) {
+        return Err(format!("session `{}` is already open here", a.session_id));
+    }
+    if sessions.len() >= config.capacity as usize {
+        return Err(format!("worker full ({} sessions)", config.capacity));
+    }
+    if !corral_sim::tasks().contains(&a.task_id.as_str()) {
+        return Err(format!("unknown task `{}`", a.task_id));
+    }
+    if !(a.control_rate_hz.is_finite() && a.control_rate_hz > 0.0 && a.control_rate_hz <= 1000.0) {
+        return Err(format!("control rate {} Hz out of range", a.control_rate_hz));
+    }
+    Ok(())
+}
+
+/// Announces the worker to the coordinator, and again whenever a coordinator (re)appears.
+async fn announce(bus: Bus, config: WorkerConfig, cancel: CancellationToken) {
+    let hello = Message::WorkerHello(WorkerHello {
+        worker_id: config.worker_id.clone(),
+        capacity: config.capacity,
+        embodiments: embodiments(),
+        active_sessions: Vec::new(),
+        software_version: corral_wire::SOFTWARE_VERSION.to_string(),
+    });
+    let watch = match bus.watch_alive(keys::ALIVE_COORDINATOR).await {
+        Ok(w) => w,
+        Err(e) => {
+            tracing::error!(error = %e, "cannot watch the coordinator's presence");
+            return;
+        }
+    };
+    loop {
+        // Wait for a coordinator to be present, then say hello until it answers.
+        loop {
+            tokio::select! {
+                () = cancel.cancelled() => return,
+                presence = watch.recv() => match presence {
+                    Some(corral_bus::Presence::Joined(_)) => break,
+                    Some(corral_bus::Presence::Left(_)) => continue,
+                    None => return,
+                }
+            }
+        }
+        let mut backoff = Duration::from_millis(100);
+        loop {
+            match bus
+                .query(keys::COORDINATOR_WORKER, &hello, Duration::from_secs(2))
+                .await
+            {
+                Ok(Message::Ack) => {
+                    tracing::info!(worker = %config.worker_id, "registered with the coordinator");
+                    break;
+                }
+                Ok(other) => tracing::warn!(reply = other.kind(), "unexpected reply to hello"),
+                Err(e) => tracing::debug!(error = %e, "coordinator not answering yet"),
+            }
+            tokio::select! {
+                () = cancel.cancelled() => return,
+                () = tokio::time::sleep(backoff) => {}
+            }
+            backoff = (backoff * 2).min(Duration::from_secs(2));
+        }
+    }
+}
+
+fn embodiments() -> Vec<String> {
+    let mut out: Vec<String> = corral_sim::tasks()
+        .iter()
+        .filter_map(|t| corral_sim::make_env(t).ok())
+        .map(|env| env.spec().embodiment.clone())
+        .collect();
+    out.sort();
+    out.dedup();
+    out
+}

@@ -1,0 +1,90 @@
+//! Every key expression of the protocol, in one place. `docs/protocol.md` documents the same
+//! list; the QoS of each key is chosen in [`crate::Qos`].
+
+/// Prefix of every corral key; the version moves with [`corral_wire::PROTOCOL_VERSION`].
+pub const ROOT: &str = "corral/v1";
+
+/// Query: operator → coordinator, `Join` → `JoinReply`.
+pub const COORDINATOR_JOIN: &str = "corral/v1/coordinator/join";
+/// Query: worker → coordinator, `WorkerHello` → `Ack`.
+pub const COORDINATOR_WORKER: &str = "corral/v1/coordinator/worker";
+/// Query: worker → coordinator, `EpisodeReport` → `Ack`.
+pub const COORDINATOR_EPISODE: &str = "corral/v1/coordinator/episode";
+/// Query: worker → archiver, `EpisodeRecord` → `CommitReply`.
+pub const ARCHIVER_COMMIT: &str = "corral/v1/archiver/commit";
+
+/// Liveliness token of the coordinator.
+pub const ALIVE_COORDINATOR: &str = "corral/v1/alive/coordinator";
+/// Liveliness token of the archiver.
+pub const ALIVE_ARCHIVER: &str = "corral/v1/alive/archiver";
+/// Liveliness key expression matching every worker token.
+pub const ALIVE_WORKERS: &str = "corral/v1/alive/worker/*";
+/// Liveliness key expression matching every operator token.
+pub const ALIVE_OPERATORS: &str = "corral/v1/alive/operator/*";
+
+/// Query: coordinator → worker, `OpenSession` / `CloseSession`.
+pub fn worker_control(worker_id: &str) -> String {
+    format!("{ROOT}/worker/{worker_id}/control")
+}
+
+/// Liveliness token of one worker.
+pub fn alive_worker(worker_id: &str) -> String {
+    format!("{ROOT}/alive/worker/{worker_id}")
+}
+
+/// Liveliness token of one operator.
+pub fn alive_operator(operator_id: &str) -> String {
+    format!("{ROOT}/alive/operator/{operator_id}")
+}
+
+/// Put: operator → worker, `Action` (latest wins).
+pub fn session_action(session_id: &str) -> String {
+    format!("{ROOT}/session/{session_id}/action")
+}
+
+/// Put: worker → operator, `Observation` (latest wins).
+pub fn session_obs(session_id: &str) -> String {
+    format!("{ROOT}/session/{session_id}/obs")
+}
+
+/// Query: operator → worker, `SessionControl` → `Ack` / `Refused`.
+pub fn session_control(session_id: &str) -> String {
+    format!("{ROOT}/session/{session_id}/control")
+}
+
+/// Put: worker → operator and coordinator, `SessionEvent` (never dropped).
+pub fn session_event(session_id: &str) -> String {
+    format!("{ROOT}/session/{session_id}/event")
+}
+
+/// Key expression matching the events of every session (the coordinator's view).
+pub const ALL_SESSION_EVENTS: &str = "corral/v1/session/*/event";
+
+/// The last chunk of a key, e.g. the worker id of `corral/v1/alive/worker/w1`.
+pub fn last_chunk(key: &str) -> &str {
+    key.rsplit('/').next().unwrap_or(key)
+}
+
+/// Whether `id` can be used inside a key expression (non-empty; no `/`, `*`, `$`, `?`, `#`).
+pub fn is_valid_id(id: &str) -> bool {
+    !id.is_empty()
+        && id.len() <= 128
+        && id
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_are_under_the_root_and_ids_are_checked() {
+        assert_eq!(session_action("s1"), "corral/v1/session/s1/action");
+        assert_eq!(last_chunk(&alive_worker("w-3")), "w-3");
+        assert!(is_valid_id("alice_01.b"));
+        assert!(!is_valid_id("a/b"));
+        assert!(!is_valid_id("a*"));
+        assert!(!is_valid_id(""));
+    }
+}

@@ -1,0 +1,471 @@
+//! One operator session on a worker: episodes one after another, each a control loop.
+
+use std::time::Duration;
+
+use corral_bus::{keys, Bus, Latest, Publisher, Qos, Queryable, Received, Request};
+use corral_sim::Env;
+use corral_wire::coordinator_to_worker::OpenSession;
+use corral_wire::record::{CameraImage, EpisodeMeta, EpisodeOutcome, Step, StepTimes};
+use corral_wire::teleop_to_worker::{Action, ControlCommand};
+use corral_wire::worker_to_archiver::EpisodeRecord;
+use corral_wire::worker_to_teleop::{Observation, SessionEvent, SessionEventKind};
+use corral_wire::{unix_now_ns, Message};
+use tokio::sync::mpsc;
+use tokio::time::MissedTickBehavior;
+use tokio_util::sync::CancellationToken;
+
+use crate::WorkerError;
+
+pub(crate) struct SessionContext {
+    pub bus: Bus,
+    pub worker_id: String,
+    pub open: OpenSession,
+    pub upload: mpsc::Sender<EpisodeRecord>,
+    pub cancel: CancellationToken,
+}
+
+/// Why actions were refused in a session, counted and logged once per kind.
+#[derive(Debug, Default)]
+struct Rejections {
+    stale: u64,
+    wrong_episode: u64,
+    invalid: u64,
+    foreign: u64,
+}
+
+impl Rejections {
+    fn note(&mut self, session: &str, kind: &'static str, detail: &str) {
+        let counter = match kind {
+            "stale" => &mut self.stale,
+            "wrong_episode" => &mut self.wrong_episode,
+            "invalid" => &mut self.invalid,
+            _ => &mut self.foreign,
+        };
+        *counter += 1;
+        if *counter == 1 {
+            tracing::warn!(session, kind, detail, "rejecting action (logged once per kind)");
+        }
+    }
+}
+
+struct Channels {
+    actions: Latest,
+    control: Queryable,
+    obs: Publisher,
+    events: Publisher,
+}
+
+enum EpisodeEnd {
+    /// Finished normally (success, failure or truncation).
+    Finished(Box<EpisodeRecord>),
+    /// Thrown away by the operator (re-record) or cut by shutdown / close.
+    Aborted { reason: String, steps: u32 },
+}
+
+/// Runs a session until its episode limit, the operator ending it, or cancellation.
+pub(crate) async fn run(ctx: SessionContext) -> Result<(), WorkerError> {
+    let a = &ctx.open.assignment;
+    let sid = a.session_id.clone();
+    let mut env = corral_sim::make_env(&a.task_id)?;
+    let ch = Channels {
+        actions: ctx.bus.subscribe_latest(&keys::session_action(&sid)).await?,
+        control: ctx.bus.queryable(&keys::session_control(&sid), 8).await?,
+        obs: ctx.bus.publisher(&keys::session_obs(&sid), Qos::Teleop).await?,
+        events: ctx.bus.publisher(&keys::session_event(&sid), Qos::Reliable).await?,
+    };
+    let mut ch = ch;
+    tracing::info!(session = %sid, operator = %a.operator_id, task = %a.task_id, "session open");
+    let mut rejections = Rejections::default();
+    let mut last_seq: Option<u64> = None;
+    let mut index: u32 = 0;
+    let close_reason = loop {
+        if index >= a.max_episodes {
+            break format!("episode limit of {} reached", a.max_episodes);
+        }
+        // Between episodes: wait for the operator.
+        let request = tokio::select! {
+            () = ctx.cancel.cancelled() => break "session closed by the worker".to_string(),
+            r = ch.control.recv() => r,
+        };
+        let Some(request) = request else {
+            break "bus closed".to_string();
+        };
+        match command_of(&request, &sid) {
+            Ok(ControlCommand::StartEpisode) => reply(request, Message::Ack).await,
+            Ok(ControlCommand::EndSession) => {
+                reply(request, Message::Ack).await;
+                break "ended by the operator".to_string();
+            }
+            Ok(ControlCommand::Discard) => {
+                reply(request, refused("no episode is running")).await;
+                continue;
+            }
+            Err(reason) => {
+                reply(request, refused(&reason)).await;
+                continue;
+            }
+        }
+        let (end, end_session) = run_episode(
+            &ctx,
+            env.as_mut(),
+            &mut ch,
+            index,
+            &mut last_seq,
+            &mut rejections,
+        )
+        .await?;
+        match end {
+            EpisodeEnd::Finished(record) => {
+                index += 1;
+                // Waits if the upload queue is full: backpressure, never loss.
+                if ctx.upload.send(*record).await.is_err() {
+                    break "worker shutting down".to_string();
+                }
+            }
+            EpisodeEnd::Aborted { reason, steps } => {
+                tracing::info!(session = %sid, reason = %reason, steps, "episode aborted, not recorded");
+            }
+        }
+        if end_session {
+            break "ended by the operator".to_string();
+        }
+        if ctx.cancel.is_cancelled() {
+            break "session closed by the worker".to_string();
+        }
+    };
+    event(
+        &ch.events,
+        &sid,
+        SessionEventKind::SessionClosed {
+            reason: close_reason.clone(),
+        },
+    )
+    .await;
+    tracing::info!(session = %sid, reason = %close_reason, ?rejections, "session closed");
+    Ok(())
+}
+
+fn command_of(request: &Request, sid: &str) -> Result<ControlCommand, String> {
+    match &request.message {
+        Message::SessionControl(c) if c.session_id == sid => Ok(c.command.clone()),
+        Message::SessionControl(c) => Err(format!("control for session `{}` sent to `{sid}`", c.session_id)),
+        other => Err(format!("session control does not accept {}", other.kind())),
+    }
+}
+
+fn refused(reason: &str) -> Message {
+    Message::Refused {
+        reason: reason.to_string(),
+    }
+}
+
+async fn reply(request: Request, message: Message) {
+    if let Err(e) = request.reply(&message).await {
+        tracing::warn!(error = %e, "control reply not sent");
+    }
+}
+
+async fn event(events: &Publisher, sid: &str, kind: SessionEventKind) {
+    let message = Message::SessionEvent(SessionEvent {
+        session_id: sid.to_string(),
+        at_ns: unix_now_ns(),
+        kind,
+    });
+    if let Err(e) = events.put(&message).await {
+        tracing::warn!(session = sid, error = %e, "session event not sent");
+    }
+}
+
+/// The action being applied, with its arrival time.
+struct Current {
+    action: Action,
+    received_ns: u64,
+}
+
+/// Checks an incoming action; returns it if it may drive the robot.
+fn accept(
+    received: Received,
+    sid: &str,
+    episode_id: &str,
+    space: &corral_wire::record::ActionSpace,
+    last_seq: &mut Option<u64>,
+    rejections: &mut Rejections,
+) -> Option<Current> {
+    let Message::Action(action) = received.message else {
+        rejections.note(sid, "foreign", received.message.kind());
+        return None;
+    };
+    if action.session_id != sid {
+        rejections.note(sid, "foreign", &action.session_id);
+        return None;
+    }
+    if action.episode_id != episode_id {
+        rejections.note(sid, "wrong_episode", &action.episode_id);
+        return None;
+    }
+    if last_seq.is_some_and(|last| action.seq <= last) {
+        rejections.note(sid, "stale", &format!("seq {}", action.seq));
+        return None;
+    }
+    if let Err(e) = corral_sim::validate_action(space, &action.payload) {
+        rejections.note(sid, "invalid", &e.to_string());
+        return None;
+    }
+    *last_seq = Some(action.seq);
+    Some(Current {
+        action,
+        received_ns: received.received_ns,
+    })
+}
+
+/// What woke the control loop.
+enum Wake {
+    Tick,
+    Action(Option<Received>),
+    Control(Option<Request>),
+    Cancelled,
+}
+
+async fn run_episode(
+    ctx: &SessionContext,
+    env: &mut dyn Env,
+    ch: &mut Channels,
+    index: u32,
+    last_seq: &mut Option<u64>,
+    rejections: &mut Rejections,
+) -> Result<(EpisodeEnd, bool), WorkerError> {
+    let a = &ctx.open.assignment;
+    let sid = a.session_id.as_str();
+    let episode_id = format!("{sid}-e{index:03}");
+    let seed = ctx.open.seed_base.wrapping_add(u64::from(index));
+    let spec = env.spec().clone();
+    let camera = spec.cameras.first().cloned();
+    let start = env.reset(seed);
+    event(
+        &ch.events,
+        sid,
+        SessionEventKind::EpisodeStarted {
+            episode_id: episode_id.clone(),
+            instruction: spec.instruction.clone(),
+            seed,
+            index,
+        },
+    )
+    .await;
+    let render = |env: &dyn Env| -> Option<CameraImage> {
+        let cam = camera.as_deref()?;
+        match env.render(cam) {
+            Ok(img) => Some(img),
+            Err(e) => {
+                tracing::warn!(error = %e, "camera frame not rendered");
+                None
+            }
+        }
+    };
+    let mut image = render(env);
+    let started_at_ns = unix_now_ns();
+    publish_obs(
+        &ch.obs,
+        Observation {
+            session_id: sid.to_string(),
+            episode_id: episode_id.clone(),
+            step: 0,
+            last_action_seq: None,
+            episode_time_s: start.sim_time_s,
+            worker_wall_ns: started_at_ns,
+            state: start.state.clone(),
+            gripper: start.gripper,
+            image: image.clone(),
+            reward: 0.0,
+            success: false,
+            done: false,
+        },
+    )
+    .await;
+
+    // Actions from before this episode never drive it.
+    let _ = ch.actions.take();
+    let period = Duration::from_secs_f64(1.0 / a.control_rate_hz);
+    let mut ticker = tokio::time::interval(period);
+    ticker.set_missed_tick_behavior(MissedTickBehavior::Skip);
+    ticker.tick().await; // the first tick completes at once
+    let mut current: Option<Current> = None;
+    let mut steps: Vec<Step> = Vec::with_capacity(spec.max_steps as usize);
+    let mut end_session = false;
+    let mut observed = start;
+    loop {
+        // Wait for what triggers the next step: the clock, or (lockstep) a fresh action.
+        let wake = tokio::select! {
+            biased;
+            () = ctx.cancel.cancelled() => Wake::Cancelled,
+            r = ch.control.recv() => Wake::Control(r),
+            r = ch.actions.changed(), if a.lockstep => Wake::Action(r),
+            _ = ticker.tick(), if !a.lockstep => Wake::Tick,
+        };
+        match wake {
+            Wake::Cancelled => {
+                return Ok((
+                    EpisodeEnd::Aborted {
+                        reason: "session closed".into(),
+                        steps: steps.len() as u32,
+                    },
+                    false,
+                ));
+            }
+            Wake::Control(None) | Wake::Action(None) => {
+                return Ok((
+                    EpisodeEnd::Aborted {
+                        reason: "bus closed".into(),
+                        steps: steps.len() as u32,
+                    },
+                    false,
+                ));
+            }
+            Wake::Control(Some(request)) => {
+                match command_of(&request, sid) {
+                    Ok(ControlCommand::Discard) => {
+                        reply(request, Message::Ack).await;
+                        event(
+                            &ch.events,
+                            sid,
+                            SessionEventKind::EpisodeEnded {
+                                episode_id: episode_id.clone(),
+                                outcome: EpisodeOutcome::Aborted,
+                                steps: steps.len() as u32,
+                            },
+                        )
+                        .await;
+                        return Ok((
+                            EpisodeEnd::Aborted {
+                                reason: "discarded by the operator".into(),
+                                steps: steps.len() as u32,
+                            },
+                            false,
+                        ));
+                    }
+                    Ok(ControlCommand::EndSession) => {
+                        end_session = true;
+                        reply(request, Message::Ack).await;
+                    }
+                    Ok(ControlCommand::StartEpisode) => {
+                        reply(request, refused("an episode is already running")).await;
+                    }
+                    Err(reason) => reply(request, refused(&reason)).await,
+                }
+                continue;
+            }
+            Wake::Action(Some(received)) => {
+                match accept(received, sid, &episode_id, &spec.action_space, last_seq, rejections) {
+                    Some(c) => current = Some(c),
+                    None => continue, // lockstep: only an accepted action advances the clock
+                }
+            }
+            Wake::Tick => {
+                if let Some(received) = ch.actions.take() {
+                    if let Some(c) =
+                        accept(received, sid, &episode_id, &spec.action_space, last_seq, rejections)
+                    {
+                        current = Some(c);
+                    }
+                }
+            }
+        }
+
+        // One control step.
+        let before = observed;
+        let result = env.step(current.as_ref().map(|c| &c.action.payload))?;
+        let wall = unix_now_ns();
+        let next_image = render(env);
+        let done = result.terminated || result.truncated;
+        let step_index = steps.len() as u32;
+        publish_obs(
+            &ch.obs,
+            Observation {
+                session_id: sid.to_string(),
+                episode_id: episode_id.clone(),
+                step: step_index + 1,
+                last_action_seq: current.as_ref().map(|c| c.action.seq),
+                episode_time_s: result.observed.sim_time_s,
+                worker_wall_ns: wall,
+                state: result.observed.state.clone(),
+                gripper: result.observed.gripper,
+                image: next_image.clone(),
+                reward: result.reward,
+                success: result.success,
+                done,
+            },
+        )
+        .await;
+        steps.push(Step {
+            episode_id: episode_id.clone(),
+            task_id: a.task_id.clone(),
+            index: step_index,
+            times: StepTimes {
+                sim_time_s: result.observed.sim_time_s,
+                worker_wall_ns: wall,
+                operator_sent_ns: current.as_ref().map(|c| c.action.sent_at_ns),
+                worker_received_ns: current.as_ref().map(|c| c.received_ns),
+            },
+            state: before.state,
+            gripper: before.gripper,
+            action_commanded: current.as_ref().map(|c| c.action.payload.clone()),
+            action_seq: current.as_ref().map(|c| c.action.seq),
+            action_executed: result.executed.clone(),
+            reward: result.reward,
+            success: result.success,
+            images: image.take().into_iter().collect(),
+        });
+        image = next_image;
+        observed = result.observed;
+        if done {
+            let outcome = if result.success {
+                EpisodeOutcome::Success
+            } else if result.terminated {
+                EpisodeOutcome::Failure
+            } else {
+                EpisodeOutcome::Truncated
+            };
+            let length = steps.len() as u32;
+            let meta = EpisodeMeta {
+                episode_id: episode_id.clone(),
+                task_id: a.task_id.clone(),
+                operator_id: a.operator_id.clone(),
+                proficiency: ctx.open.proficiency.clone(),
+                embodiment: spec.embodiment.clone(),
+                instruction: spec.instruction.clone(),
+                control_rate_hz: a.control_rate_hz,
+                seed,
+                success: result.success,
+                outcome,
+                length,
+                started_at_ns,
+                ended_at_ns: unix_now_ns(),
+                session_id: sid.to_string(),
+                worker_id: ctx.worker_id.clone(),
+                software_version: corral_wire::SOFTWARE_VERSION.to_string(),
+                joint_names: spec.joint_names.clone(),
+                action_space: spec.action_space.clone(),
+            };
+            event(
+                &ch.events,
+                sid,
+                SessionEventKind::EpisodeEnded {
+                    episode_id,
+                    outcome,
+                    steps: length,
+                },
+            )
+            .await;
+            return Ok((
+                EpisodeEnd::Finished(Box::new(EpisodeRecord { meta, steps })),
+                end_session,
+            ));
+        }
+    }
+}
+
+async fn publish_obs(obs: &Publisher, observation: Observation) {
+    if let Err(e) = obs.put(&Message::Observation(observation)).await {
+        tracing::debug!(error = %e, "observation not sent");
+    }
+}
