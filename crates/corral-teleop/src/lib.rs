@@ -1,1 +1,43 @@
-//! Teleop clients: scripted bots and people-facing clients.
+//! Teleop clients. Today: the scripted operator (`corral teleop --bot`), which joins through the
+//! coordinator like a person would, drives its assigned task from observations and reports the
+//! round-trip latency it measured.
+//!
+//! ```no_run
+//! # async fn demo() -> Result<(), corral_teleop::TeleopError> {
+//! use corral_teleop::{run_bot, BotConfig};
+//! let bus = corral_bus::BusConfig::client(vec!["tcp/127.0.0.1:7447".into()]);
+//! let report = run_bot(BotConfig::new("alice", "s3cret", bus), std::future::pending()).await?;
+//! println!("{} episodes", report.episodes.len());
+//! # Ok(()) }
+//! ```
+
+mod bot;
+mod error;
+
+pub use bot::{run_bot, BotConfig, BotEpisode, BotReport};
+pub use error::TeleopError;
+
+/// Percentile of a sample of durations (nearest rank); `None` for an empty sample.
+pub fn percentile(sorted: &[std::time::Duration], p: f64) -> Option<std::time::Duration> {
+    if sorted.is_empty() {
+        return None;
+    }
+    let rank = ((p / 100.0) * sorted.len() as f64).ceil() as usize;
+    Some(sorted[rank.clamp(1, sorted.len()) - 1])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::percentile;
+    use std::time::Duration;
+
+    #[test]
+    fn nearest_rank_percentiles() {
+        let v: Vec<Duration> = (1..=100).map(Duration::from_micros).collect();
+        assert_eq!(percentile(&v, 50.0), Some(Duration::from_micros(50)));
+        assert_eq!(percentile(&v, 99.0), Some(Duration::from_micros(99)));
+        assert_eq!(percentile(&v, 100.0), Some(Duration::from_micros(100)));
+        assert_eq!(percentile(&v[..1], 99.0), Some(Duration::from_micros(1)));
+        assert_eq!(percentile(&[], 50.0), None);
+    }
+}

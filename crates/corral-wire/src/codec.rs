@@ -79,21 +79,21 @@ impl Message {
     }
 }
 
-type Config = bincode::config::Configuration<
+type Config<const LIMIT: usize> = bincode::config::Configuration<
     bincode::config::LittleEndian,
     bincode::config::Fixint,
-    bincode::config::Limit<MAX_MESSAGE_BYTES>,
+    bincode::config::Limit<LIMIT>,
 >;
 
-const fn config() -> Config {
-    bincode::config::legacy().with_limit::<MAX_MESSAGE_BYTES>()
+const fn config<const LIMIT: usize>() -> Config<LIMIT> {
+    bincode::config::legacy().with_limit::<LIMIT>()
 }
 
 /// Frames a message: version header followed by the bincode body.
 pub fn encode(message: &Message) -> Result<Vec<u8>, WireError> {
     let mut out = Vec::with_capacity(64);
     out.extend_from_slice(&PROTOCOL_VERSION.to_le_bytes());
-    bincode::serde::encode_into_std_write(message, &mut out, config()).map_err(|e| {
+    bincode::serde::encode_into_std_write(message, &mut out, config::<MAX_MESSAGE_BYTES>()).map_err(|e| {
         WireError::Encode {
             detail: e.to_string(),
         }
@@ -126,8 +126,7 @@ pub fn decode(bytes: &[u8]) -> Result<Message, WireError> {
             supported: PROTOCOL_VERSION,
         });
     }
-    let (message, used) =
-        bincode::serde::decode_from_slice::<Message, _>(body, config()).map_err(map_decode)?;
+    let (message, used) = decode_body(body).map_err(map_decode)?;
     if used != body.len() {
         return Err(WireError::TrailingBytes {
             used: used + 2,
@@ -137,24 +136,434 @@ pub fn decode(bytes: &[u8]) -> Result<Message, WireError> {
     Ok(message)
 }
 
+/// Decodes a body under a byte limit of at least `body.len()` but not far above it.
+///
+/// bincode allocates a `String` of the claimed length before reading its bytes, so under a fixed
+/// 256 MiB limit a 14-byte message claiming a 200 MiB string would allocate 200 MiB. On the serde
+/// path every claim matches bytes actually read (primitives claim their width as they are read,
+/// a string claims its length just before it is read, and serde's sequence visitor never claims
+/// ahead), so a valid body claims exactly `body.len()` bytes and any limit at or above that
+/// accepts it. The limit is a const generic, hence buckets: a forged length allocates at most
+/// `max(64 KiB, 16 × input length)`.
+fn decode_body(body: &[u8]) -> Result<(Message, usize), bincode::error::DecodeError> {
+    const KIB_64: usize = 64 * 1024;
+    const MIB_1: usize = 1024 * 1024;
+    const MIB_16: usize = 16 * 1024 * 1024;
+    match body.len() {
+        0..=KIB_64 => decode_limited::<KIB_64>(body),
+        0..=MIB_1 => decode_limited::<MIB_1>(body),
+        0..=MIB_16 => decode_limited::<MIB_16>(body),
+        _ => decode_limited::<MAX_MESSAGE_BYTES>(body),
+    }
+}
+
+fn decode_limited<const LIMIT: usize>(
+    body: &[u8],
+) -> Result<(Message, usize), bincode::error::DecodeError> {
+    bincode::serde::decode_from_slice::<Message, _>(body, config::<LIMIT>())
+}
+
+/// Maps bincode's decode errors onto the protocol's. The contract: a strict prefix of a valid
+/// message is always `Truncated` (or `MissingHeader`), never `Malformed`.
 fn map_decode(e: bincode::error::DecodeError) -> WireError {
     use bincode::error::DecodeError as D;
     match e {
         D::UnexpectedEnd { additional } => WireError::Truncated {
             detail: format!("{additional} more bytes needed"),
         },
-        D::LimitExceeded => WireError::Malformed {
-            detail: format!("a length prefix claims more than the {MAX_MESSAGE_BYTES}-byte limit"),
+        // The limit is at least the body length (see `decode_body`) and valid bodies claim
+        // exactly their length, so exceeding it means a length prefix claims more bytes than
+        // follow: the message is cut short (inside a long string) or the length is forged.
+        // Either way the body ends before the message is complete.
+        D::LimitExceeded => WireError::Truncated {
+            detail: "a length prefix claims more bytes than the message holds".to_owned(),
         },
-        // serde's data-model errors arrive as strings; an "unexpected end" from inside serde
-        // still means truncation.
-        other => {
-            let detail = other.to_string();
-            if detail.contains("UnexpectedEnd") {
-                WireError::Truncated { detail }
-            } else {
-                WireError::Malformed { detail }
+        other => WireError::Malformed {
+            detail: other.to_string(),
+        },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    //! Unit tests of the framing, and the hex test vectors of `docs/protocol.md`. Properties
+    //! over generated messages live in the `it` integration test binary.
+
+    use super::*;
+    use crate::record::{ActionKind, ActionSpace, CameraImage, EpisodeOutcome, GripperState};
+    use crate::record::{ImageEncoding, Pose, RobotState};
+    use crate::teleop_to_coordinator::Assignment;
+    use crate::teleop_to_worker::{ActionPayload, ControlCommand};
+    use crate::worker_to_teleop::SessionEventKind;
+
+    /// The protocol document, whose ```` ```hex NAME ```` blocks are checked here.
+    const PROTOCOL_MD: &str = include_str!("../../../docs/protocol.md");
+
+    /// Every ```` ```hex NAME ```` block: name and bytes. Whitespace and `#` comments inside a
+    /// block are ignored (the Python client's test reads the blocks the same way).
+    fn doc_vectors() -> Vec<(String, Vec<u8>)> {
+        let mut vectors = Vec::new();
+        let mut lines = PROTOCOL_MD.lines();
+        while let Some(line) = lines.next() {
+            let Some(name) = line.trim().strip_prefix("```hex ") else {
+                continue;
+            };
+            let mut digits = String::new();
+            for line in lines.by_ref() {
+                if line.trim_start().starts_with("```") {
+                    break;
+                }
+                let data = line.split('#').next().unwrap_or("");
+                digits.extend(data.chars().filter(|c| !c.is_whitespace()));
+            }
+            assert!(digits.len() % 2 == 0, "{name}: odd number of hex digits");
+            let bytes = (0..digits.len())
+                .step_by(2)
+                .map(|i| u8::from_str_radix(&digits[i..i + 2], 16).unwrap())
+                .collect();
+            vectors.push((name.trim().to_owned(), bytes));
+        }
+        vectors
+    }
+
+    fn action(seq: u64, payload: ActionPayload) -> Message {
+        Message::Action(Action {
+            session_id: "s1".into(),
+            episode_id: "s1-e000".into(),
+            operator_id: "alice".into(),
+            seq,
+            sent_at_ns: 1_700_000_000_000_000_000,
+            payload,
+        })
+    }
+
+    fn control(command: ControlCommand) -> Message {
+        Message::SessionControl(SessionControl {
+            session_id: "s1".into(),
+            operator_id: "alice".into(),
+            command,
+        })
+    }
+
+    fn event(kind: SessionEventKind) -> Message {
+        Message::SessionEvent(SessionEvent {
+            session_id: "s1".into(),
+            at_ns: 1_700_000_000_000_000_000,
+            kind,
+        })
+    }
+
+    /// The value behind each vector of the document. The Python client's test
+    /// (`clients/python/test_corral_wire.py`) spells the same values.
+    fn vector_values() -> Vec<(&'static str, Message)> {
+        let ee_delta = |gripper| ActionPayload::EndEffectorDelta {
+            translation: [0.25, 0.0, -0.125],
+            rotation: [0.0, 0.0, 0.5],
+            gripper,
+        };
+        let assignment = Assignment {
+            session_id: "s1".into(),
+            operator_id: "alice".into(),
+            worker_id: "w1".into(),
+            task_id: "pendulum-swingup".into(),
+            embodiment: "pendulum".into(),
+            instruction: "swing the pendulum up".into(),
+            control_rate_hz: 50.0,
+            max_episodes: 10,
+            action_space: ActionSpace {
+                kind: ActionKind::JointEfforts,
+                low: vec![-2.0],
+                high: vec![2.0],
+                names: vec!["hinge".into()],
+            },
+            lockstep: false,
+        };
+        vec![
+            ("action-joint-efforts", action(7, ActionPayload::JointEfforts(vec![0.5]))),
+            ("action-discrete", action(8, ActionPayload::Discrete(1))),
+            ("action-end-effector-delta", action(9, ee_delta(Some(1.0)))),
+            ("action-end-effector-delta-no-gripper", action(10, ee_delta(None))),
+            ("action-joint-positions", action(11, ActionPayload::JointPositions(vec![0.0, -1.5]))),
+            ("action-gripper", action(12, ActionPayload::Gripper(0.75))),
+            ("session-control-start-episode", control(ControlCommand::StartEpisode)),
+            ("session-control-discard", control(ControlCommand::Discard)),
+            ("session-control-end-session", control(ControlCommand::EndSession)),
+            (
+                "join",
+                Message::Join(Join {
+                    operator_id: "alice".into(),
+                    token: "secret".into(),
+                    client: "python".into(),
+                    software_version: "0.1.0".into(),
+                }),
+            ),
+            (
+                "observation",
+                Message::Observation(Observation {
+                    session_id: "s1".into(),
+                    episode_id: "s1-e000".into(),
+                    step: 3,
+                    last_action_seq: Some(7),
+                    episode_time_s: 0.125,
+                    worker_wall_ns: 1_700_000_000_050_000_000,
+                    state: RobotState {
+                        joint_positions: vec![0.5],
+                        joint_velocities: vec![-0.25],
+                        ee_pose: Some(Pose {
+                            position: [0.5, 0.0, 1.0],
+                            orientation: [0.0, 0.0, 0.0, 1.0],
+                        }),
+                    },
+                    gripper: Some(GripperState {
+                        width_m: 0.0625,
+                        force_n: 2.5,
+                    }),
+                    image: Some(CameraImage {
+                        camera: "front".into(),
+                        width: 2,
+                        height: 1,
+                        encoding: ImageEncoding::RawRgb8,
+                        data: vec![255, 0, 0, 0, 255, 0],
+                    }),
+                    reward: 1.0,
+                    success: true,
+                    done: false,
+                }),
+            ),
+            (
+                "observation-minimal",
+                Message::Observation(Observation {
+                    session_id: "s1".into(),
+                    episode_id: "s1-e000".into(),
+                    step: 0,
+                    last_action_seq: None,
+                    episode_time_s: 0.0,
+                    worker_wall_ns: 1_700_000_000_000_000_000,
+                    state: RobotState {
+                        joint_positions: vec![0.0, 0.0],
+                        joint_velocities: vec![0.0, 0.0],
+                        ee_pose: None,
+                    },
+                    gripper: None,
+                    image: None,
+                    reward: 0.0,
+                    success: false,
+                    done: true,
+                }),
+            ),
+            (
+                "session-event-episode-started",
+                event(SessionEventKind::EpisodeStarted {
+                    episode_id: "s1-e000".into(),
+                    instruction: "swing the pendulum up".into(),
+                    seed: 42,
+                    index: 0,
+                }),
+            ),
+            (
+                "session-event-episode-ended",
+                event(SessionEventKind::EpisodeEnded {
+                    episode_id: "s1-e000".into(),
+                    outcome: EpisodeOutcome::Success,
+                    steps: 200,
+                }),
+            ),
+            (
+                "session-event-warning",
+                event(SessionEventKind::Warning {
+                    message: "session ends in 60 s".into(),
+                }),
+            ),
+            (
+                "session-event-session-closed",
+                event(SessionEventKind::SessionClosed {
+                    reason: "operator ended the session".into(),
+                    episodes_recorded: 2,
+                }),
+            ),
+            ("join-reply-assigned", Message::JoinReply(JoinReply::Assigned(assignment))),
+            (
+                "join-reply-assigned-discrete",
+                Message::JoinReply(JoinReply::Assigned(Assignment {
+                    session_id: "s2".into(),
+                    operator_id: "bob".into(),
+                    worker_id: "w2".into(),
+                    task_id: "cartpole-balance".into(),
+                    embodiment: "cartpole".into(),
+                    instruction: "keep the pole up".into(),
+                    control_rate_hz: 20.0,
+                    max_episodes: 3,
+                    action_space: ActionSpace {
+                        kind: ActionKind::Discrete { n: 2 },
+                        low: vec![],
+                        high: vec![],
+                        names: vec!["push".into()],
+                    },
+                    lockstep: true,
+                })),
+            ),
+            (
+                "join-reply-refused",
+                Message::JoinReply(JoinReply::Refused {
+                    reason: "unknown operator".into(),
+                }),
+            ),
+            (
+                "join-reply-no-work",
+                Message::JoinReply(JoinReply::NoWork {
+                    reason: "no worker free".into(),
+                    retry: true,
+                }),
+            ),
+            ("ack", Message::Ack),
+            (
+                "refused",
+                Message::Refused {
+                    reason: "no episode running".into(),
+                },
+            ),
+        ]
+    }
+
+    /// Formats bytes as a vector block body: 16 bytes per line.
+    fn hex_lines(bytes: &[u8]) -> String {
+        bytes
+            .chunks(16)
+            .map(|line| line.iter().map(|b| format!("{b:02x}")).collect::<Vec<_>>().join(" "))
+            .collect::<Vec<_>>()
+            .join("\n")
+    }
+
+    #[test]
+    fn doc_test_vectors_match_the_codec() {
+        let doc: Vec<(String, Vec<u8>)> = doc_vectors();
+        let values = vector_values();
+        let mut doc_names: Vec<&str> = doc.iter().map(|(name, _)| name.as_str()).collect();
+        let mut value_names: Vec<&str> = values.iter().map(|(name, _)| *name).collect();
+        doc_names.sort_unstable();
+        value_names.sort_unstable();
+        assert_eq!(doc_names, value_names, "docs/protocol.md and this test list other vectors");
+
+        let mut wrong = String::new();
+        for (name, message) in &values {
+            let encoded = encode(message).unwrap();
+            let (_, documented) = doc.iter().find(|(n, _)| n == name).unwrap();
+            if &encoded != documented {
+                wrong.push_str(&format!("```hex {name}\n{}\n```\n", hex_lines(&encoded)));
+            }
+            assert_eq!(&decode(&encoded).unwrap(), message, "{name}");
+        }
+        assert!(wrong.is_empty(), "vectors differ from docs/protocol.md; the codec says:\n{wrong}");
+    }
+
+    #[test]
+    fn short_input_is_missing_header() {
+        assert_eq!(decode(&[]), Err(WireError::MissingHeader { len: 0 }));
+        assert_eq!(decode(&[1]), Err(WireError::MissingHeader { len: 1 }));
+    }
+
+    #[test]
+    fn empty_body_is_truncated() {
+        assert!(matches!(decode(&[1, 0]), Err(WireError::Truncated { .. })));
+    }
+
+    #[test]
+    fn ack_is_six_bytes() {
+        let bytes = encode(&Message::Ack).unwrap();
+        assert_eq!(bytes, [1, 0, 13, 0, 0, 0]);
+        let mut longer = bytes.clone();
+        longer.push(0);
+        assert_eq!(
+            decode(&longer),
+            Err(WireError::TrailingBytes { used: 6, extra: 1 })
+        );
+        longer[..2].copy_from_slice(&2u16.to_le_bytes());
+        assert_eq!(
+            decode(&longer),
+            Err(WireError::UnknownVersion {
+                found: 2,
+                supported: 1
+            })
+        );
+    }
+
+    #[test]
+    fn map_decode_keeps_truncation_apart_from_malformed() {
+        use bincode::error::DecodeError as D;
+        assert!(matches!(
+            map_decode(D::UnexpectedEnd { additional: 3 }),
+            WireError::Truncated { .. }
+        ));
+        assert!(matches!(map_decode(D::LimitExceeded), WireError::Truncated { .. }));
+        assert!(matches!(
+            map_decode(D::InvalidBooleanValue(2)),
+            WireError::Malformed { .. }
+        ));
+        assert!(matches!(
+            map_decode(D::OtherString("invalid length".into())),
+            WireError::Malformed { .. }
+        ));
+    }
+
+    /// `decode_body` picks a byte limit per size bucket; valid messages right at and around each
+    /// bucket edge must decode, whether their bulk is a string (claimed at once) or bytes
+    /// (claimed one by one).
+    #[test]
+    fn valid_messages_decode_at_every_limit_bucket_edge() {
+        // Refused { reason }: tag (4) + length (8) + reason.
+        let refused = |body_len: usize| Message::Refused {
+            reason: "x".repeat(body_len - 12),
+        };
+        // Observation whose image holds the bulk.
+        let with_image = |bulk: usize| {
+            let Message::Observation(mut observation) = observation_sample() else {
+                unreachable!()
+            };
+            observation.image = Some(CameraImage {
+                camera: "front".into(),
+                width: 0,
+                height: 0,
+                encoding: ImageEncoding::PngRgb8,
+                data: vec![7; bulk],
+            });
+            Message::Observation(observation)
+        };
+        let base = encode(&with_image(0)).unwrap().len() - 2;
+        for edge in [64 * 1024, 1024 * 1024, 16 * 1024 * 1024] {
+            for body_len in [edge - 1, edge, edge + 1] {
+                for message in [refused(body_len), with_image(body_len - base)] {
+                    let bytes = encode(&message).unwrap();
+                    assert_eq!(bytes.len() - 2, body_len);
+                    assert_eq!(decode(&bytes).as_ref(), Ok(&message), "body of {body_len}");
+                    // Cut inside the bulk: still truncation, in every bucket.
+                    let cut = &bytes[..bytes.len() - 1];
+                    assert!(matches!(decode(cut), Err(WireError::Truncated { .. })));
+                }
             }
         }
+    }
+
+    fn observation_sample() -> Message {
+        vector_values()
+            .into_iter()
+            .find(|(name, _)| *name == "observation")
+            .map(|(_, message)| message)
+            .unwrap()
+    }
+
+    /// A message whose encoding exceeds the limit is refused by `encode` as well. (Builds a
+    /// 256 MiB string: a second or so and ~1 GiB of memory at peak.)
+    #[test]
+    fn oversize_messages_are_not_encoded() {
+        let message = Message::Refused {
+            reason: "x".repeat(MAX_MESSAGE_BYTES),
+        };
+        assert_eq!(
+            encode(&message),
+            Err(WireError::Oversize {
+                len: MAX_MESSAGE_BYTES + 14,
+                limit: MAX_MESSAGE_BYTES
+            })
+        );
     }
 }

@@ -2,6 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::record::ActionSpace;
 use crate::teleop_to_coordinator::Assignment;
 
 /// Query on `corral/v1/worker/{worker_id}/control`: host this session.
@@ -19,7 +20,12 @@ pub struct OpenSession {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum OpenSessionReply {
     /// The worker hosts the session now.
-    Opened,
+    Opened {
+        /// Language instruction template of the task, as the simulator declares it.
+        instruction: String,
+        /// Action space of the embodiment, which the operator's client needs.
+        action_space: ActionSpace,
+    },
     /// The worker cannot (full, unknown embodiment, shutting down).
     Refused {
         /// Why.

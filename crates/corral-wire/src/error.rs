@@ -12,7 +12,8 @@ pub enum WireError {
     /// Larger than [`crate::MAX_MESSAGE_BYTES`]; refused before any decoding.
     #[error("message of {len} bytes exceeds the limit of {limit} bytes")]
     Oversize { len: usize, limit: usize },
-    /// The body ended before the message was complete.
+    /// The body ended before the message was complete, or a length prefix claims more bytes
+    /// than follow (indistinguishable on the wire; decoding never allocates for such a claim).
     #[error("message truncated: body ended early ({detail})")]
     Truncated { detail: String },
     /// Bytes left over after a complete message: a framing bug or a foreign message.
@@ -21,7 +22,7 @@ pub enum WireError {
     /// The body is not a valid message (bad enum tag, bad UTF-8, bad bool, …).
     #[error("malformed message body: {detail}")]
     Malformed { detail: String },
-    /// The message could not be encoded (only possible for messages over the size limit).
+    /// The message could not be encoded (bincode refused it; the size limit is `Oversize`).
     #[error("cannot encode message: {detail}")]
     Encode { detail: String },
 }

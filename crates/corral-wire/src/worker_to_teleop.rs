@@ -76,5 +76,8 @@ pub enum SessionEventKind {
     SessionClosed {
         /// Why.
         reason: String,
+        /// Episodes recorded in the session (some may still be on their way to the archiver;
+        /// the coordinator keeps them reserved until they are reported).
+        episodes_recorded: u32,
     },
 }

@@ -119,9 +119,9 @@ pub async fn run(
                 let Some(request) = request else { break };
                 let reply = match &request.message {
                     Message::OpenSession(open) => {
-                        let reply = open_session(&config, &bus, open, &sessions);
+                        let reply = open_session(&config, open, &sessions);
                         match reply {
-                            Ok(()) => {
+                            Ok(spec) => {
                                 let session_cancel = cancel.child_token();
                                 let id = open.assignment.session_id.clone();
                                 sessions.insert(id.clone(), session_cancel.clone());
@@ -141,7 +141,10 @@ pub async fn run(
                                     // The worker loop may be gone at shutdown; nothing to tell then.
                                     let _ = done_tx.send(id).await;
                                 });
-                                Message::OpenSessionReply(OpenSessionReply::Opened)
+                                Message::OpenSessionReply(OpenSessionReply::Opened {
+                                    instruction: spec.instruction,
+                                    action_space: spec.action_space,
+                                })
                             }
                             Err(reason) => Message::OpenSessionReply(OpenSessionReply::Refused { reason }),
                         }
@@ -182,10 +185,9 @@ pub async fn run(
 /// Checks whether a session can be opened here; `Err(reason)` is sent back to the coordinator.
 fn open_session(
     config: &WorkerConfig,
-    _bus: &Bus,
     open: &OpenSession,
     sessions: &HashMap<String, CancellationToken>,
-) -> Result<(), String> {
+) -> Result<corral_sim::EnvSpec, String> {
     let a = &open.assignment;
     if !keys::is_valid_id(&a.session_id) {
         return Err(format!("invalid session id `{}`", a.session_id));
@@ -196,13 +198,23 @@ fn open_session(
     if sessions.len() >= config.capacity as usize {
         return Err(format!("worker full ({} sessions)", config.capacity));
     }
-    if !corral_sim::tasks().contains(&a.task_id.as_str()) {
-        return Err(format!("unknown task `{}`", a.task_id));
+    let env = corral_sim::make_env(&a.task_id).map_err(|e| e.to_string())?;
+    let spec = env.spec().clone();
+    if spec.embodiment != a.embodiment {
+        return Err(format!(
+            "task `{}` runs on `{}`, not `{}`",
+            a.task_id, spec.embodiment, a.embodiment
+        ));
     }
-    if !(a.control_rate_hz.is_finite() && a.control_rate_hz > 0.0 && a.control_rate_hz <= 1000.0) {
-        return Err(format!("control rate {} Hz out of range", a.control_rate_hz));
+    // The simulator's time step is fixed per task: a different rate would make simulated time
+    // and wall time disagree.
+    if (a.control_rate_hz - spec.control_rate_hz).abs() > 1e-6 {
+        return Err(format!(
+            "task `{}` runs at {} Hz, not {} Hz",
+            a.task_id, spec.control_rate_hz, a.control_rate_hz
+        ));
     }
-    Ok(())
+    Ok(spec)
 }
 
 /// Announces the worker to the coordinator, and again whenever a coordinator (re)appears.

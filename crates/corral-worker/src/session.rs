@@ -138,6 +138,7 @@ pub(crate) async fn run(ctx: SessionContext) -> Result<(), WorkerError> {
         &sid,
         SessionEventKind::SessionClosed {
             reason: close_reason.clone(),
+            episodes_recorded: index,
         },
     )
     .await;

@@ -1,0 +1,283 @@
+//! The scripted operator.
+
+use std::future::Future;
+use std::time::{Duration, Instant};
+
+use corral_bus::{keys, Bus, BusConfig, Latest, Publisher, Qos, Queue};
+use corral_sim::scripted::ScriptedOperator;
+use corral_wire::record::EpisodeOutcome;
+use corral_wire::teleop_to_coordinator::{Assignment, Join, JoinReply};
+use corral_wire::teleop_to_worker::{Action, ControlCommand, SessionControl};
+use corral_wire::worker_to_teleop::SessionEventKind;
+use corral_wire::{unix_now_ns, Message};
+
+use crate::TeleopError;
+
+/// Settings of a scripted operator.
+#[derive(Debug, Clone)]
+pub struct BotConfig {
+    /// Operator id, as registered with the coordinator.
+    pub operator_id: String,
+    /// The operator's token.
+    pub token: String,
+    /// How to join the bus.
+    pub bus: BusConfig,
+    /// Skill in `[0, 1]`: 1 drives like an expert; lower is noisier, as people differ.
+    pub skill: f64,
+    /// Seed of the bot's own noise.
+    pub seed: u64,
+    /// Stop after this many recorded episodes (the bot re-joins for new sessions until then);
+    /// `None`: until the coordinator has no more work.
+    pub episodes: Option<u32>,
+    /// How long to keep asking for work while none is available.
+    pub join_timeout: Duration,
+    /// Longest wait for any single protocol reply or event.
+    pub reply_timeout: Duration,
+}
+
+impl BotConfig {
+    /// Defaults: expert skill, seed 0, until no work, 60 s join timeout, 10 s reply timeout.
+    pub fn new(operator_id: &str, token: &str, bus: BusConfig) -> BotConfig {
+        BotConfig {
+            operator_id: operator_id.to_string(),
+            token: token.to_string(),
+            bus,
+            skill: 1.0,
+            seed: 0,
+            episodes: None,
+            join_timeout: Duration::from_secs(60),
+            reply_timeout: Duration::from_secs(10),
+        }
+    }
+}
+
+/// One episode the bot drove.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BotEpisode {
+    /// Episode id.
+    pub episode_id: String,
+    /// Task.
+    pub task_id: String,
+    /// How it ended.
+    pub outcome: EpisodeOutcome,
+    /// Steps the worker recorded.
+    pub steps: u32,
+}
+
+/// What the bot did and measured.
+#[derive(Debug, Clone, Default)]
+pub struct BotReport {
+    /// Operator id.
+    pub operator_id: String,
+    /// Sessions joined.
+    pub sessions: Vec<String>,
+    /// Episodes driven to their end.
+    pub episodes: Vec<BotEpisode>,
+    /// Round trips: action published → observation reflecting it received, sorted.
+    pub rtt: Vec<Duration>,
+    /// Why the bot stopped.
+    pub stop_reason: String,
+}
+
+struct SessionBus {
+    obs: Latest,
+    events: Queue,
+    actions: Publisher,
+}
+
+/// Runs a scripted operator until its episodes are done, the coordinator has no more work, or
+/// `shutdown` resolves.
+pub async fn run_bot(
+    config: BotConfig,
+    shutdown: impl Future<Output = ()> + Send,
+) -> Result<BotReport, TeleopError> {
+    let bus = Bus::open(&config.bus).await?;
+    let _alive = bus.alive(&keys::alive_operator(&config.operator_id)).await?;
+    let mut report = BotReport {
+        operator_id: config.operator_id.clone(),
+        ..BotReport::default()
+    };
+    tokio::pin!(shutdown);
+    let result = tokio::select! {
+        r = collect(&bus, &config, &mut report) => r,
+        () = &mut shutdown => { report.stop_reason = "shutdown".into(); Ok(()) }
+    };
+    bus.close().await;
+    report.rtt.sort();
+    result.map(|()| report)
+}
+
+async fn collect(bus: &Bus, config: &BotConfig, report: &mut BotReport) -> Result<(), TeleopError> {
+    let mut seq: u64 = 0;
+    loop {
+        if config.episodes.is_some_and(|n| report.episodes.len() as u32 >= n) {
+            report.stop_reason = "episodes done".into();
+            return Ok(());
+        }
+        let Some(assignment) = join(bus, config).await? else {
+            report.stop_reason = "no more work".into();
+            return Ok(());
+        };
+        report.sessions.push(assignment.session_id.clone());
+        drive_session(bus, config, &assignment, &mut seq, report).await?;
+    }
+}
+
+/// Joins, retrying while the coordinator says work may come; `None` when it says none will.
+async fn join(bus: &Bus, config: &BotConfig) -> Result<Option<Assignment>, TeleopError> {
+    let join = Message::Join(Join {
+        operator_id: config.operator_id.clone(),
+        token: config.token.clone(),
+        client: "bot".into(),
+        software_version: corral_wire::SOFTWARE_VERSION.into(),
+    });
+    let deadline = Instant::now() + config.join_timeout;
+    let mut last = String::from("coordinator not reachable");
+    while Instant::now() < deadline {
+        match bus.query(keys::COORDINATOR_JOIN, &join, config.reply_timeout).await {
+            Ok(Message::JoinReply(JoinReply::Assigned(a))) => return Ok(Some(a)),
+            Ok(Message::JoinReply(JoinReply::Refused { reason })) => return Err(TeleopError::Refused(reason)),
+            Ok(Message::JoinReply(JoinReply::NoWork { retry: false, .. })) => return Ok(None),
+            Ok(Message::JoinReply(JoinReply::NoWork { reason, retry: true })) => last = reason,
+            Ok(other) => last = format!("unexpected reply {}", other.kind()),
+            Err(e) => last = e.to_string(),
+        }
+        tokio::time::sleep(Duration::from_millis(250)).await;
+    }
+    Err(TeleopError::Protocol(format!("no assignment within {:?}: {last}", config.join_timeout)))
+}
+
+async fn drive_session(
+    bus: &Bus,
+    config: &BotConfig,
+    a: &Assignment,
+    seq: &mut u64,
+    report: &mut BotReport,
+) -> Result<(), TeleopError> {
+    let sid = &a.session_id;
+    // Subscribe before asking for anything, so no event can be missed.
+    let mut sb = SessionBus {
+        obs: bus.subscribe_latest(&keys::session_obs(sid)).await?,
+        events: bus.subscribe_queue(&keys::session_event(sid), 256).await?,
+        actions: bus.publisher(&keys::session_action(sid), Qos::Teleop).await?,
+    };
+    let mut policy = ScriptedOperator::new(&a.task_id, config.seed ^ fnv(sid), config.skill)?;
+    for _ in 0..a.max_episodes {
+        if config.episodes.is_some_and(|n| report.episodes.len() as u32 >= n) {
+            control(bus, config, sid, ControlCommand::EndSession).await?;
+            return Ok(());
+        }
+        control(bus, config, sid, ControlCommand::StartEpisode).await?;
+        let episode_id = loop {
+            match wait_event(&mut sb.events, config.reply_timeout).await? {
+                SessionEventKind::EpisodeStarted { episode_id, .. } => break episode_id,
+                SessionEventKind::SessionClosed { reason, .. } => {
+                    tracing::info!(session = %sid, reason = %reason, "session closed");
+                    return Ok(());
+                }
+                _ => {}
+            }
+        };
+        let (outcome, steps) = drive_episode(config, a, &mut sb, &mut policy, &episode_id, seq, report).await?;
+        tracing::debug!(episode = %episode_id, ?outcome, steps, "episode done");
+        report.episodes.push(BotEpisode { episode_id, task_id: a.task_id.clone(), outcome, steps });
+    }
+    // The worker closes the session after its last episode.
+    loop {
+        if let SessionEventKind::SessionClosed { .. } = wait_event(&mut sb.events, config.reply_timeout).await? {
+            return Ok(());
+        }
+    }
+}
+
+async fn drive_episode(
+    config: &BotConfig,
+    a: &Assignment,
+    sb: &mut SessionBus,
+    policy: &mut ScriptedOperator,
+    episode_id: &str,
+    seq: &mut u64,
+    report: &mut BotReport,
+) -> Result<(EpisodeOutcome, u32), TeleopError> {
+    let mut in_flight: Option<(u64, Instant)> = None;
+    loop {
+        tokio::select! {
+            biased;
+            event = sb.events.recv() => {
+                let Some(event) = event else { return Err(TeleopError::Protocol("bus closed".into())) };
+                if let Message::SessionEvent(ev) = event.message {
+                    match ev.kind {
+                        SessionEventKind::EpisodeEnded { episode_id: ended, outcome, steps } if ended == episode_id => {
+                            return Ok((outcome, steps));
+                        }
+                        SessionEventKind::SessionClosed { reason, .. } => {
+                            return Err(TeleopError::Protocol(format!("session closed mid-episode: {reason}")));
+                        }
+                        _ => {}
+                    }
+                }
+            }
+            obs = sb.obs.changed() => {
+                let Some(obs) = obs else { return Err(TeleopError::Protocol("bus closed".into())) };
+                let Message::Observation(obs) = obs.message else { continue };
+                if obs.episode_id != episode_id {
+                    continue;
+                }
+                if let (Some((sent_seq, at)), Some(applied)) = (in_flight, obs.last_action_seq) {
+                    if applied >= sent_seq {
+                        report.rtt.push(at.elapsed());
+                        in_flight = None;
+                    }
+                }
+                if obs.done {
+                    continue; // the EpisodeEnded event follows
+                }
+                *seq += 1;
+                let action = Action {
+                    session_id: a.session_id.clone(),
+                    episode_id: episode_id.to_string(),
+                    operator_id: config.operator_id.clone(),
+                    seq: *seq,
+                    sent_at_ns: unix_now_ns(),
+                    payload: policy.act(&obs.state),
+                };
+                if in_flight.is_none() {
+                    in_flight = Some((*seq, Instant::now()));
+                }
+                sb.actions.put(&Message::Action(action)).await?;
+            }
+            () = tokio::time::sleep(config.reply_timeout) => {
+                return Err(TeleopError::Protocol(format!("no observation or event for {:?} in episode {episode_id}", config.reply_timeout)));
+            }
+        }
+    }
+}
+
+async fn control(bus: &Bus, config: &BotConfig, sid: &str, command: ControlCommand) -> Result<(), TeleopError> {
+    let message = Message::SessionControl(SessionControl {
+        session_id: sid.to_string(),
+        operator_id: config.operator_id.clone(),
+        command: command.clone(),
+    });
+    match bus.query(&keys::session_control(sid), &message, config.reply_timeout).await? {
+        Message::Ack => Ok(()),
+        Message::Refused { reason } => Err(TeleopError::Protocol(format!("{command:?} refused: {reason}"))),
+        other => Err(TeleopError::Protocol(format!("unexpected reply {} to {command:?}", other.kind()))),
+    }
+}
+
+async fn wait_event(events: &mut Queue, timeout: Duration) -> Result<SessionEventKind, TeleopError> {
+    loop {
+        let received = tokio::time::timeout(timeout, events.recv())
+            .await
+            .map_err(|_| TeleopError::Protocol(format!("no session event within {timeout:?}")))?
+            .ok_or_else(|| TeleopError::Protocol("bus closed".into()))?;
+        if let Message::SessionEvent(ev) = received.message {
+            return Ok(ev.kind);
+        }
+    }
+}
+
+fn fnv(s: &str) -> u64 {
+    s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3))
+}
