@@ -1,1 +1,223 @@
-//! Archiver: receives episodes and commits them to the dataset.
+//! The archiver: the one writer of the dataset.
+//!
+//! Workers send finished episodes as `EpisodeRecord` queries on `corral/v1/archiver/commit`;
+//! the archiver checks their structure, commits them through [`corral_dataset::DatasetWriter`]
+//! (durable before the reply: chunk flushed, file and manifest fsynced) and answers
+//! `Committed` or, for an episode it already holds with the same content, `AlreadyCommitted`.
+//! A worker keeps every episode until it gets one of those answers, so a lost reply or an
+//! archiver restart never loses or duplicates an episode.
+//!
+//! ```no_run
+//! # async fn demo() -> Result<(), corral_archiver::ArchiverError> {
+//! use corral_archiver::{run, ArchiverConfig};
+//! let bus = corral_bus::BusConfig::client(vec!["tcp/127.0.0.1:7447".into()]);
+//! let report = run(ArchiverConfig::new(bus, "data/".into()), std::future::pending()).await?;
+//! # Ok(()) }
+//! ```
+//!
+//! If the dataset cannot be written (disk full, permissions), the archiver answers `Failed`
+//! (the worker keeps the episode), stops, and returns the error: the process exits non-zero
+//! and says why. Every episode committed before that stays in the dataset.
+
+mod check;
+
+use std::future::Future;
+use std::path::PathBuf;
+use std::sync::mpsc as std_mpsc;
+
+use corral_bus::{keys, Bus, BusConfig};
+use corral_dataset::{CommitOutcome, DatasetError, DatasetSummary, DatasetWriter, WriterOptions};
+use corral_wire::worker_to_archiver::{CommitReply, EpisodeRecord};
+use corral_wire::Message;
+use thiserror::Error;
+use tokio::sync::oneshot;
+
+pub use check::check_structure;
+
+/// Errors that stop the archiver.
+#[derive(Debug, Error)]
+pub enum ArchiverError {
+    /// The bus failed.
+    #[error(transparent)]
+    Bus(#[from] corral_bus::BusError),
+    /// The dataset could not be opened or written.
+    #[error("dataset at {dir}: {source}")]
+    Dataset {
+        /// Dataset directory.
+        dir: PathBuf,
+        /// What went wrong.
+        #[source]
+        source: DatasetError,
+    },
+    /// The writer thread is gone (it panicked or could not start).
+    #[error("dataset writer thread stopped unexpectedly")]
+    WriterGone,
+}
+
+/// Archiver settings.
+#[derive(Debug, Clone)]
+pub struct ArchiverConfig {
+    /// How to join the bus.
+    pub bus: BusConfig,
+    /// Dataset directory (created if missing; an existing dataset is continued).
+    pub out_dir: PathBuf,
+    /// Shard and chunk sizes.
+    pub writer: WriterOptions,
+}
+
+impl ArchiverConfig {
+    /// Default writer options.
+    pub fn new(bus: BusConfig, out_dir: PathBuf) -> ArchiverConfig {
+        ArchiverConfig {
+            bus,
+            out_dir,
+            writer: WriterOptions::default(),
+        }
+    }
+}
+
+/// What the archiver did.
+#[derive(Debug, Clone, Default)]
+pub struct ArchiverReport {
+    /// Episodes written in this run.
+    pub committed: u32,
+    /// Re-sent episodes recognised as already committed.
+    pub duplicates: u32,
+    /// Episodes refused for their structure.
+    pub refused: u32,
+    /// The dataset after `finish`.
+    pub summary: Option<DatasetSummary>,
+}
+
+enum Job {
+    Commit(Box<EpisodeRecord>, oneshot::Sender<Result<CommitOutcome, DatasetError>>),
+    Finish(oneshot::Sender<Result<DatasetSummary, DatasetError>>),
+}
+
+/// Runs the archiver until `shutdown` resolves or the dataset cannot be written.
+pub async fn run(
+    config: ArchiverConfig,
+    shutdown: impl Future<Output = ()> + Send,
+) -> Result<ArchiverReport, ArchiverError> {
+    let dir = config.out_dir.clone();
+    let dataset_err = |source| ArchiverError::Dataset { dir: dir.clone(), source };
+    // Open the dataset before joining the bus: an archiver that cannot write says so at once.
+    let writer = DatasetWriter::create_or_open(&config.out_dir, config.writer.clone()).map_err(dataset_err)?;
+    // File I/O and fsync block: the writer lives on its own thread, fed by a bounded queue
+    // (4 jobs; senders wait when it is full, so workers see backpressure, never loss).
+    let (jobs_tx, jobs_rx) = std_mpsc::sync_channel::<Job>(4);
+    let thread = std::thread::Builder::new()
+        .name("dataset-writer".into())
+        .spawn(move || writer_thread(writer, jobs_rx))
+        .map_err(|_| ArchiverError::WriterGone)?;
+
+    let bus = Bus::open(&config.bus).await?;
+    let commits = bus.queryable(keys::ARCHIVER_COMMIT, 16).await?;
+    let _alive = bus.alive(keys::ALIVE_ARCHIVER).await?;
+    tracing::info!(dir = %config.out_dir.display(), "archiver ready");
+    let mut report = ArchiverReport::default();
+    let mut failure: Option<ArchiverError> = None;
+    tokio::pin!(shutdown);
+    loop {
+        let request = tokio::select! {
+            () = &mut shutdown => break,
+            r = commits.recv() => match r { Some(r) => r, None => break },
+        };
+        let Message::EpisodeRecord(record) = &request.message else {
+            let reason = format!("commit does not accept {}", request.message.kind());
+            reply(request, Message::Refused { reason }).await;
+            continue;
+        };
+        let episode_id = record.meta.episode_id.clone();
+        if let Err(problems) = check_structure(record) {
+            report.refused += 1;
+            tracing::warn!(episode = %episode_id, ?problems, "refusing a malformed episode");
+            let reason = format!("malformed episode: {}", problems.join("; "));
+            reply(request, Message::CommitReply(CommitReply::Failed { episode_id, reason })).await;
+            continue;
+        }
+        let (tx, rx) = oneshot::channel();
+        let Message::EpisodeRecord(record) = request.message.clone() else { continue };
+        if jobs_tx.send(Job::Commit(record, tx)).is_err() {
+            failure = Some(ArchiverError::WriterGone);
+            break;
+        }
+        match rx.await {
+            Ok(Ok(outcome)) => {
+                let answer = match outcome {
+                    CommitOutcome::Written => {
+                        report.committed += 1;
+                        tracing::info!(episode = %episode_id, "committed");
+                        CommitReply::Committed { episode_id }
+                    }
+                    CommitOutcome::AlreadyPresent => {
+                        report.duplicates += 1;
+                        CommitReply::AlreadyCommitted { episode_id }
+                    }
+                };
+                reply(request, Message::CommitReply(answer)).await;
+            }
+            Ok(Err(DatasetError::Conflict { .. })) => {
+                // Same id, different content: a worker bug or a forged episode; refuse it
+                // and keep running.
+                report.refused += 1;
+                let reason = "an episode with this id and different content is already committed".to_string();
+                tracing::warn!(episode = %episode_id, "{reason}");
+                reply(request, Message::CommitReply(CommitReply::Failed { episode_id, reason })).await;
+            }
+            Ok(Err(e)) => {
+                tracing::error!(episode = %episode_id, error = %e, "cannot write the dataset; stopping");
+                let reason = format!("archiver cannot write: {e}");
+                reply(request, Message::CommitReply(CommitReply::Failed { episode_id, reason })).await;
+                failure = Some(dataset_err(e));
+                break;
+            }
+            Err(_) => {
+                failure = Some(ArchiverError::WriterGone);
+                break;
+            }
+        }
+    }
+    drop(commits);
+    bus.close().await;
+    let (tx, rx) = oneshot::channel();
+    let finished = if jobs_tx.send(Job::Finish(tx)).is_ok() { rx.await.ok() } else { None };
+    drop(jobs_tx);
+    if thread.join().is_err() {
+        tracing::error!("dataset writer thread panicked");
+    }
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    match finished {
+        Some(Ok(summary)) => report.summary = Some(summary),
+        Some(Err(e)) => return Err(dataset_err(e)),
+        None => return Err(ArchiverError::WriterGone),
+    }
+    Ok(report)
+}
+
+fn writer_thread(mut writer: DatasetWriter, jobs: std_mpsc::Receiver<Job>) {
+    while let Ok(job) = jobs.recv() {
+        match job {
+            Job::Commit(record, reply) => {
+                // The receiver only goes away if the archiver is stopping; the commit stands.
+                let _ = reply.send(writer.commit(&record));
+            }
+            Job::Finish(reply) => {
+                let _ = reply.send(writer.finish());
+                return;
+            }
+        }
+    }
+    // Channel closed without Finish: finish anyway so the shard gets its footer.
+    if let Err(e) = writer.finish() {
+        tracing::error!(error = %e, "finishing the dataset");
+    }
+}
+
+async fn reply(request: corral_bus::Request, message: Message) {
+    if let Err(e) = request.reply(&message).await {
+        tracing::warn!(error = %e, "commit reply not sent (the worker will retry)");
+    }
+}
