@@ -16,6 +16,7 @@
 //!
 //! Zenoh needs a multi-threaded tokio runtime: it panics on `current_thread`.
 
+pub mod bench;
 mod config;
 mod error;
 pub mod keys;

@@ -1,1 +1,128 @@
-fn main() {}
+//! `corral`: one binary for every role. Thin by design: parse arguments, resolve them with the
+//! config file into each role's validated config, call the role's `run`.
+
+mod args;
+mod bench;
+mod config;
+mod up;
+
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::Parser;
+
+use args::{Cli, Command, DatasetCommand};
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    init_logging(cli.verbose);
+    // Zenoh needs a multi-threaded runtime (it panics on current_thread).
+    let runtime = match tokio::runtime::Builder::new_multi_thread().enable_all().build() {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("error: cannot start the async runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    match runtime.block_on(dispatch(cli)) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn init_logging(verbose: u8) {
+    let default = match verbose {
+        0 => "warn,corral=info",
+        1 => "info",
+        _ => "debug",
+    };
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .init();
+}
+
+async fn dispatch(cli: Cli) -> anyhow::Result<()> {
+    let file = config::FileConfig::load(cli.config.as_deref())?;
+    match cli.command {
+        Command::Up(args) => up::run(args).await,
+        Command::Router(args) => {
+            let bus = config::router_bus(&args, &file)?;
+            let endpoints = bus.listen.join(", ");
+            let b = corral_bus::Bus::open(&bus).await.context("while starting the router")?;
+            eprintln!("corral router listening on {endpoints}; Ctrl-C stops it");
+            shutdown_signal().await;
+            b.close().await;
+            Ok(())
+        }
+        Command::Coordinator(args) => {
+            let cfg = config::coordinator(&args, &file)?;
+            let progress = corral_coordinator::run(cfg, shutdown_signal(), None)
+                .await
+                .context("coordinator")?;
+            eprintln!("coordinator stopped: {} episodes committed", progress.total_committed());
+            Ok(())
+        }
+        Command::Worker(args) => {
+            let cfg = config::worker(&args, &file)?;
+            let report = corral_worker::run(cfg, shutdown_signal()).await.context("worker")?;
+            eprintln!(
+                "worker stopped: {} sessions, {} episodes committed, {} undelivered",
+                report.sessions, report.episodes_committed, report.episodes_undelivered
+            );
+            Ok(())
+        }
+        Command::Archiver(args) => {
+            let cfg = config::archiver(&args, &file)?;
+            let report = corral_archiver::run(cfg, shutdown_signal()).await.context("archiver")?;
+            eprintln!(
+                "archiver stopped: {} committed, {} duplicates, {} refused",
+                report.committed, report.duplicates, report.refused
+            );
+            Ok(())
+        }
+        Command::Teleop(args) => {
+            let cfg = config::bot(&args, &file)?;
+            let report = corral_teleop::run_bot(cfg, shutdown_signal()).await.context("teleop bot")?;
+            println!("{}", up::bot_line(&report));
+            Ok(())
+        }
+        Command::Dataset(DatasetCommand::Info { path }) => {
+            let reader = corral_dataset::DatasetReader::open(&path)
+                .with_context(|| format!("while opening {}", path.display()))?;
+            let info = reader.info().context("while reading the dataset")?;
+            println!("{info}");
+            Ok(())
+        }
+        Command::Bench(args) => bench::run(args).await,
+    }
+}
+
+/// Resolves on Ctrl-C or SIGTERM (containers stop with SIGTERM).
+pub(crate) async fn shutdown_signal() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{signal, SignalKind};
+        match signal(SignalKind::terminate()) {
+            Ok(mut term) => {
+                tokio::select! {
+                    _ = tokio::signal::ctrl_c() => {}
+                    _ = term.recv() => {}
+                }
+            }
+            Err(_) => {
+                let _ = tokio::signal::ctrl_c().await;
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = tokio::signal::ctrl_c().await;
+    }
+}

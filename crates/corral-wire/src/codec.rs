@@ -2,13 +2,13 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::WireError;
 use crate::coordinator_to_worker::{CloseSession, OpenSession, OpenSessionReply};
 use crate::teleop_to_coordinator::{Join, JoinReply};
 use crate::teleop_to_worker::{Action, SessionControl};
 use crate::worker_to_archiver::{CommitReply, EpisodeRecord};
 use crate::worker_to_coordinator::{EpisodeReport, WorkerHello};
 use crate::worker_to_teleop::{Observation, SessionEvent};
-use crate::WireError;
 
 /// Version of the framing and of every message layout. Bumped on any incompatible change.
 pub const PROTOCOL_VERSION: u16 = 1;
@@ -93,11 +93,10 @@ const fn config<const LIMIT: usize>() -> Config<LIMIT> {
 pub fn encode(message: &Message) -> Result<Vec<u8>, WireError> {
     let mut out = Vec::with_capacity(64);
     out.extend_from_slice(&PROTOCOL_VERSION.to_le_bytes());
-    bincode::serde::encode_into_std_write(message, &mut out, config::<MAX_MESSAGE_BYTES>()).map_err(|e| {
-        WireError::Encode {
+    bincode::serde::encode_into_std_write(message, &mut out, config::<MAX_MESSAGE_BYTES>())
+        .map_err(|e| WireError::Encode {
             detail: e.to_string(),
-        }
-    })?;
+        })?;
     if out.len() > MAX_MESSAGE_BYTES {
         return Err(WireError::Oversize {
             len: out.len(),
@@ -149,11 +148,15 @@ fn decode_body(body: &[u8]) -> Result<(Message, usize), bincode::error::DecodeEr
     const KIB_64: usize = 64 * 1024;
     const MIB_1: usize = 1024 * 1024;
     const MIB_16: usize = 16 * 1024 * 1024;
-    match body.len() {
-        0..=KIB_64 => decode_limited::<KIB_64>(body),
-        0..=MIB_1 => decode_limited::<MIB_1>(body),
-        0..=MIB_16 => decode_limited::<MIB_16>(body),
-        _ => decode_limited::<MAX_MESSAGE_BYTES>(body),
+    let len = body.len();
+    if len <= KIB_64 {
+        decode_limited::<KIB_64>(body)
+    } else if len <= MIB_1 {
+        decode_limited::<MIB_1>(body)
+    } else if len <= MIB_16 {
+        decode_limited::<MIB_16>(body)
+    } else {
+        decode_limited::<MAX_MESSAGE_BYTES>(body)
     }
 }
 
@@ -216,7 +219,10 @@ mod tests {
                 let data = line.split('#').next().unwrap_or("");
                 digits.extend(data.chars().filter(|c| !c.is_whitespace()));
             }
-            assert!(digits.len() % 2 == 0, "{name}: odd number of hex digits");
+            assert!(
+                digits.len().is_multiple_of(2),
+                "{name}: odd number of hex digits"
+            );
             let bytes = (0..digits.len())
                 .step_by(2)
                 .map(|i| u8::from_str_radix(&digits[i..i + 2], 16).unwrap())
@@ -279,15 +285,30 @@ mod tests {
             lockstep: false,
         };
         vec![
-            ("action-joint-efforts", action(7, ActionPayload::JointEfforts(vec![0.5]))),
+            (
+                "action-joint-efforts",
+                action(7, ActionPayload::JointEfforts(vec![0.5])),
+            ),
             ("action-discrete", action(8, ActionPayload::Discrete(1))),
             ("action-end-effector-delta", action(9, ee_delta(Some(1.0)))),
-            ("action-end-effector-delta-no-gripper", action(10, ee_delta(None))),
-            ("action-joint-positions", action(11, ActionPayload::JointPositions(vec![0.0, -1.5]))),
+            (
+                "action-end-effector-delta-no-gripper",
+                action(10, ee_delta(None)),
+            ),
+            (
+                "action-joint-positions",
+                action(11, ActionPayload::JointPositions(vec![0.0, -1.5])),
+            ),
             ("action-gripper", action(12, ActionPayload::Gripper(0.75))),
-            ("session-control-start-episode", control(ControlCommand::StartEpisode)),
+            (
+                "session-control-start-episode",
+                control(ControlCommand::StartEpisode),
+            ),
             ("session-control-discard", control(ControlCommand::Discard)),
-            ("session-control-end-session", control(ControlCommand::EndSession)),
+            (
+                "session-control-end-session",
+                control(ControlCommand::EndSession),
+            ),
             (
                 "join",
                 Message::Join(Join {
@@ -381,7 +402,10 @@ mod tests {
                     episodes_recorded: 2,
                 }),
             ),
-            ("join-reply-assigned", Message::JoinReply(JoinReply::Assigned(assignment))),
+            (
+                "join-reply-assigned",
+                Message::JoinReply(JoinReply::Assigned(assignment)),
+            ),
             (
                 "join-reply-assigned-discrete",
                 Message::JoinReply(JoinReply::Assigned(Assignment {
@@ -429,7 +453,12 @@ mod tests {
     fn hex_lines(bytes: &[u8]) -> String {
         bytes
             .chunks(16)
-            .map(|line| line.iter().map(|b| format!("{b:02x}")).collect::<Vec<_>>().join(" "))
+            .map(|line| {
+                line.iter()
+                    .map(|b| format!("{b:02x}"))
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            })
             .collect::<Vec<_>>()
             .join("\n")
     }
@@ -442,7 +471,10 @@ mod tests {
         let mut value_names: Vec<&str> = values.iter().map(|(name, _)| *name).collect();
         doc_names.sort_unstable();
         value_names.sort_unstable();
-        assert_eq!(doc_names, value_names, "docs/protocol.md and this test list other vectors");
+        assert_eq!(
+            doc_names, value_names,
+            "docs/protocol.md and this test list other vectors"
+        );
 
         let mut wrong = String::new();
         for (name, message) in &values {
@@ -453,7 +485,10 @@ mod tests {
             }
             assert_eq!(&decode(&encoded).unwrap(), message, "{name}");
         }
-        assert!(wrong.is_empty(), "vectors differ from docs/protocol.md; the codec says:\n{wrong}");
+        assert!(
+            wrong.is_empty(),
+            "vectors differ from docs/protocol.md; the codec says:\n{wrong}"
+        );
     }
 
     #[test]
@@ -494,7 +529,10 @@ mod tests {
             map_decode(D::UnexpectedEnd { additional: 3 }),
             WireError::Truncated { .. }
         ));
-        assert!(matches!(map_decode(D::LimitExceeded), WireError::Truncated { .. }));
+        assert!(matches!(
+            map_decode(D::LimitExceeded),
+            WireError::Truncated { .. }
+        ));
         assert!(matches!(
             map_decode(D::InvalidBooleanValue(2)),
             WireError::Malformed { .. }

@@ -30,16 +30,16 @@
 //! can be used by any tool that reads or writes corral messages.
 
 mod codec;
+pub mod coordinator_to_worker;
 mod error;
 pub mod record;
-pub mod coordinator_to_worker;
 pub mod teleop_to_coordinator;
 pub mod teleop_to_worker;
 pub mod worker_to_archiver;
 pub mod worker_to_coordinator;
 pub mod worker_to_teleop;
 
-pub use codec::{decode, encode, Message, MAX_MESSAGE_BYTES, PROTOCOL_VERSION};
+pub use codec::{MAX_MESSAGE_BYTES, Message, PROTOCOL_VERSION, decode, encode};
 pub use error::WireError;
 
 /// The software version written into episode metadata and join messages.

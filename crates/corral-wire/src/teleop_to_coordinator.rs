@@ -18,6 +18,10 @@ pub struct Join {
 }
 
 /// Reply to [`Join`].
+// `Assigned` is ~200 bytes larger than the other variants. A reply is built once per session,
+// so the size costs nothing. Boxing it would change the public type for every user; that is the
+// type owner's call, not a lint's.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum JoinReply {
     /// A session was opened on a worker.

@@ -1,0 +1,511 @@
+"""The corral wire protocol (version 1) for Python operator clients, with nothing but `struct`.
+
+The contract is docs/protocol.md; this module implements the operator's side of it:
+
+- encoders: `encode_action`, `encode_session_control`, `encode_join`;
+- decoders: `decode_observation`, `decode_session_event`, `decode_join_reply`, and
+  `decode_message` for any message an operator sends or receives (Action, Observation,
+  SessionControl, SessionEvent, Join, JoinReply, Ack, Refused).
+
+Decoded values are plain Python values with the Rust field names:
+
+- structs are dicts;
+- `Option` is `None` or the value;
+- `Vec<f64>` and fixed arrays are lists of floats, and `Vec<u8>` (image data) is `bytes`;
+- enums whose variants carry no data (`EpisodeOutcome`, `ImageEncoding`, `ControlCommand`) are
+  the variant name as a string, e.g. "Success";
+- other enums are dicts with the variant name under "type" plus the variant's fields. A variant
+  with one unnamed value (`JointEfforts(Vec<f64>)`) keeps it under "value".
+
+Action payloads for `encode_action` use the same shape. Build them with `joint_positions`,
+`end_effector_delta`, `gripper`, `discrete` and `joint_efforts`.
+
+Malformed input raises `WireError`, whose `kind` names the failure as the Rust decoder does:
+MissingHeader, UnknownVersion, Oversize, Truncated, TrailingBytes or Malformed (plus
+Unsupported, for valid messages this module does not decode, e.g. worker ↔ archiver traffic).
+
+    >>> data = encode_action("s1", "s1-e000", "alice", 8, 1700000000000000000, discrete(1))
+    >>> decode_message(data)[0]
+    'Action'
+"""
+
+import struct
+
+PROTOCOL_VERSION = 1
+MAX_MESSAGE_BYTES = 256 * 1024 * 1024
+#: Version of this client, sent in `Join` by default.
+SOFTWARE_VERSION = "0.1.0"
+
+# Tags of `Message` (the u32 after the version header), docs/protocol.md section 4.
+MESSAGE_TAGS = {
+    "Action": 0,
+    "Observation": 1,
+    "SessionControl": 2,
+    "SessionEvent": 3,
+    "Join": 4,
+    "JoinReply": 5,
+    "WorkerHello": 6,
+    "OpenSession": 7,
+    "OpenSessionReply": 8,
+    "CloseSession": 9,
+    "EpisodeRecord": 10,
+    "CommitReply": 11,
+    "EpisodeReport": 12,
+    "Ack": 13,
+    "Refused": 14,
+}
+MESSAGE_NAMES = {tag: name for name, tag in MESSAGE_TAGS.items()}
+
+# Variant names in tag order (the tag is the index).
+ACTION_PAYLOADS = ["JointPositions", "EndEffectorDelta", "Gripper", "Discrete", "JointEfforts"]
+# Careful: not the order of ACTION_PAYLOADS.
+ACTION_KINDS = ["JointEfforts", "JointPositions", "EndEffectorDelta", "Gripper", "Discrete"]
+CONTROL_COMMANDS = ["StartEpisode", "Discard", "EndSession"]
+EPISODE_OUTCOMES = ["Success", "Failure", "Truncated", "Aborted"]
+IMAGE_ENCODINGS = ["PngRgb8", "PngDepthMm16", "RawRgb8"]
+SESSION_EVENT_KINDS = ["EpisodeStarted", "EpisodeEnded", "Warning", "SessionClosed"]
+JOIN_REPLIES = ["Assigned", "Refused", "NoWork"]
+
+_U16 = struct.Struct("<H")
+_U32 = struct.Struct("<I")
+_U64 = struct.Struct("<Q")
+_F64 = struct.Struct("<d")
+
+
+class WireError(ValueError):
+    """Bytes that are not a valid message; `kind` says why (see the module doc)."""
+
+    def __init__(self, kind, detail):
+        super().__init__(f"{kind}: {detail}")
+        self.kind = kind
+        self.detail = detail
+
+
+# ---------------------------------------------------------------------------------------------
+# Action payloads.
+
+
+def joint_positions(values):
+    """Joint position targets in the embodiment's joint order: rad or m."""
+    return {"type": "JointPositions", "value": [float(v) for v in values]}
+
+
+def end_effector_delta(translation, rotation, gripper=None):
+    """End-effector delta in the base frame: translation (m), axis-angle rotation (rad), and
+    optionally a gripper command in [0, 1] (0 = open, 1 = closed)."""
+    return {
+        "type": "EndEffectorDelta",
+        "translation": [float(v) for v in translation],
+        "rotation": [float(v) for v in rotation],
+        "gripper": None if gripper is None else float(gripper),
+    }
+
+
+def gripper(value):
+    """Gripper command alone, [0, 1] (0 = open, 1 = closed)."""
+    return {"type": "Gripper", "value": float(value)}
+
+
+def discrete(choice):
+    """One of n discrete choices, 0..n."""
+    return {"type": "Discrete", "value": int(choice)}
+
+
+def joint_efforts(values):
+    """Joint efforts in actuator order: N·m or N."""
+    return {"type": "JointEfforts", "value": [float(v) for v in values]}
+
+
+# ---------------------------------------------------------------------------------------------
+# Encoding.
+
+
+class _Writer:
+    def __init__(self):
+        self.parts = [_U16.pack(PROTOCOL_VERSION)]
+
+    def _pack(self, packer, value, what):
+        try:
+            self.parts.append(packer.pack(value))
+        except struct.error as e:
+            raise ValueError(f"{what}: {value!r} does not fit ({e})") from None
+
+    def u32(self, value, what):
+        self._pack(_U32, value, what)
+
+    def u64(self, value, what):
+        self._pack(_U64, value, what)
+
+    def f64(self, value, what):
+        self._pack(_F64, float(value), what)
+
+    def string(self, value, what):
+        if not isinstance(value, str):
+            raise ValueError(f"{what}: expected str, got {type(value).__name__}")
+        raw = value.encode("utf-8")  # raises on lone surrogates, which UTF-8 cannot carry
+        self.u64(len(raw), what)
+        self.parts.append(raw)
+
+    def f64_array(self, values, length, what):
+        values = list(values)
+        if len(values) != length:
+            raise ValueError(f"{what}: expected {length} values, got {len(values)}")
+        for v in values:
+            self.f64(v, what)
+
+    def f64_vec(self, values, what):
+        values = list(values)
+        self.u64(len(values), what)
+        for v in values:
+            self.f64(v, what)
+
+    def tag(self, names, name, what):
+        if name not in names:
+            raise ValueError(f"{what}: {name!r} is not one of {names}")
+        self.u32(names.index(name), what)
+
+    def finish(self):
+        data = b"".join(self.parts)
+        if len(data) > MAX_MESSAGE_BYTES:
+            raise ValueError(f"message of {len(data)} bytes exceeds {MAX_MESSAGE_BYTES}")
+        return data
+
+
+def encode_action(session_id, episode_id, operator_id, seq, sent_at_ns, payload):
+    """`Message::Action`: publish on corral/v1/session/{session_id}/action.
+
+    `seq` must increase with every action of the session; `sent_at_ns` is the wall clock in
+    ns since the Unix epoch; `payload` comes from one of the payload constructors above."""
+    w = _Writer()
+    w.u32(MESSAGE_TAGS["Action"], "message tag")
+    w.string(session_id, "session_id")
+    w.string(episode_id, "episode_id")
+    w.string(operator_id, "operator_id")
+    w.u64(seq, "seq")
+    w.u64(sent_at_ns, "sent_at_ns")
+    kind = payload["type"]
+    w.tag(ACTION_PAYLOADS, kind, "payload")
+    if kind in ("JointPositions", "JointEfforts"):
+        w.f64_vec(payload["value"], kind)
+    elif kind == "EndEffectorDelta":
+        w.f64_array(payload["translation"], 3, "translation")
+        w.f64_array(payload["rotation"], 3, "rotation")
+        grip = payload.get("gripper")
+        if grip is None:
+            w.parts.append(b"\x00")
+        else:
+            w.parts.append(b"\x01")
+            w.f64(grip, "gripper")
+    elif kind == "Gripper":
+        w.f64(payload["value"], kind)
+    else:  # Discrete
+        w.u32(payload["value"], kind)
+    return w.finish()
+
+
+def encode_session_control(session_id, operator_id, command):
+    """`Message::SessionControl`: query corral/v1/session/{session_id}/control.
+
+    `command` is "StartEpisode", "Discard" or "EndSession". The reply is Ack or Refused."""
+    w = _Writer()
+    w.u32(MESSAGE_TAGS["SessionControl"], "message tag")
+    w.string(session_id, "session_id")
+    w.string(operator_id, "operator_id")
+    w.tag(CONTROL_COMMANDS, command, "command")
+    return w.finish()
+
+
+def encode_join(operator_id, token, client="python", software_version=SOFTWARE_VERSION):
+    """`Message::Join`: query corral/v1/coordinator/join; the reply is a JoinReply."""
+    w = _Writer()
+    w.u32(MESSAGE_TAGS["Join"], "message tag")
+    w.string(operator_id, "operator_id")
+    w.string(token, "token")
+    w.string(client, "client")
+    w.string(software_version, "software_version")
+    return w.finish()
+
+
+# ---------------------------------------------------------------------------------------------
+# Decoding.
+
+
+class _Reader:
+    def __init__(self, data, start):
+        self.data = data
+        self.at = start
+
+    def take(self, n):
+        # Check the length before slicing: a forged length prefix never allocates.
+        end = self.at + n
+        if end > len(self.data):
+            raise WireError("Truncated", f"need {end - len(self.data)} more bytes")
+        chunk = self.data[self.at : end]
+        self.at = end
+        return chunk
+
+    def _unpack(self, packer):
+        if self.at + packer.size > len(self.data):
+            raise WireError("Truncated", f"need {self.at + packer.size - len(self.data)} more bytes")
+        (value,) = packer.unpack_from(self.data, self.at)
+        self.at += packer.size
+        return value
+
+    def u8(self):
+        return self.take(1)[0]
+
+    def u32(self):
+        return self._unpack(_U32)
+
+    def u64(self):
+        return self._unpack(_U64)
+
+    def f64(self):
+        return self._unpack(_F64)
+
+    def bool(self):
+        value = self.u8()
+        if value > 1:
+            raise WireError("Malformed", f"bool {value}")
+        return value == 1
+
+    def option(self, read):
+        tag = self.u8()
+        if tag > 1:
+            raise WireError("Malformed", f"option tag {tag}")
+        return read() if tag == 1 else None
+
+    def string(self):
+        raw = self.take(self.u64())
+        try:
+            return bytes(raw).decode("utf-8")
+        except UnicodeDecodeError as e:
+            raise WireError("Malformed", f"invalid UTF-8: {e}") from None
+
+    def f64s(self, n):
+        if self.at + 8 * n > len(self.data):
+            raise WireError("Truncated", f"need {self.at + 8 * n - len(self.data)} more bytes")
+        values = list(struct.unpack_from(f"<{n}d", self.data, self.at))
+        self.at += 8 * n
+        return values
+
+    def f64_vec(self):
+        return self.f64s(self.u64())
+
+    def byte_vec(self):
+        return bytes(self.take(self.u64()))
+
+    def string_vec(self):
+        # Each string is at least 8 bytes: refuse a forged count before looping over it.
+        n = self.u64()
+        if n > (len(self.data) - self.at) // 8:
+            raise WireError("Truncated", f"{n} strings cannot fit in what remains")
+        return [self.string() for _ in range(n)]
+
+    def variant(self, names, what):
+        tag = self.u32()
+        if tag >= len(names):
+            raise WireError("Malformed", f"{what}: no variant {tag}")
+        return names[tag]
+
+
+def _pose(r):
+    return {"position": r.f64s(3), "orientation": r.f64s(4)}
+
+
+def _robot_state(r):
+    return {
+        "joint_positions": r.f64_vec(),
+        "joint_velocities": r.f64_vec(),
+        "ee_pose": r.option(lambda: _pose(r)),
+    }
+
+
+def _gripper_state(r):
+    return {"width_m": r.f64(), "force_n": r.f64()}
+
+
+def _camera_image(r):
+    return {
+        "camera": r.string(),
+        "width": r.u32(),
+        "height": r.u32(),
+        "encoding": r.variant(IMAGE_ENCODINGS, "ImageEncoding"),
+        "data": r.byte_vec(),
+    }
+
+
+def _observation(r):
+    return {
+        "session_id": r.string(),
+        "episode_id": r.string(),
+        "step": r.u32(),
+        "last_action_seq": r.option(r.u64),
+        "episode_time_s": r.f64(),
+        "worker_wall_ns": r.u64(),
+        "state": _robot_state(r),
+        "gripper": r.option(lambda: _gripper_state(r)),
+        "image": r.option(lambda: _camera_image(r)),
+        "reward": r.f64(),
+        "success": r.bool(),
+        "done": r.bool(),
+    }
+
+
+def _session_event(r):
+    session_id = r.string()
+    at_ns = r.u64()
+    kind = r.variant(SESSION_EVENT_KINDS, "SessionEventKind")
+    if kind == "EpisodeStarted":
+        content = {
+            "episode_id": r.string(),
+            "instruction": r.string(),
+            "seed": r.u64(),
+            "index": r.u32(),
+        }
+    elif kind == "EpisodeEnded":
+        content = {
+            "episode_id": r.string(),
+            "outcome": r.variant(EPISODE_OUTCOMES, "EpisodeOutcome"),
+            "steps": r.u32(),
+        }
+    elif kind == "Warning":
+        content = {"message": r.string()}
+    else:  # SessionClosed
+        content = {"reason": r.string(), "episodes_recorded": r.u32()}
+    return {"session_id": session_id, "at_ns": at_ns, "kind": {"type": kind, **content}}
+
+
+def _action_space(r):
+    kind = r.variant(ACTION_KINDS, "ActionKind")
+    kind = {"type": kind, "n": r.u32()} if kind == "Discrete" else {"type": kind}
+    return {"kind": kind, "low": r.f64_vec(), "high": r.f64_vec(), "names": r.string_vec()}
+
+
+def _assignment(r):
+    return {
+        "session_id": r.string(),
+        "operator_id": r.string(),
+        "worker_id": r.string(),
+        "task_id": r.string(),
+        "embodiment": r.string(),
+        "instruction": r.string(),
+        "control_rate_hz": r.f64(),
+        "max_episodes": r.u32(),
+        "action_space": _action_space(r),
+        "lockstep": r.bool(),
+    }
+
+
+def _join_reply(r):
+    kind = r.variant(JOIN_REPLIES, "JoinReply")
+    if kind == "Assigned":
+        return {"type": kind, "value": _assignment(r)}
+    if kind == "Refused":
+        return {"type": kind, "reason": r.string()}
+    return {"type": kind, "reason": r.string(), "retry": r.bool()}
+
+
+def _action_payload(r):
+    kind = r.variant(ACTION_PAYLOADS, "ActionPayload")
+    if kind in ("JointPositions", "JointEfforts"):
+        return {"type": kind, "value": r.f64_vec()}
+    if kind == "EndEffectorDelta":
+        return {
+            "type": kind,
+            "translation": r.f64s(3),
+            "rotation": r.f64s(3),
+            "gripper": r.option(r.f64),
+        }
+    if kind == "Gripper":
+        return {"type": kind, "value": r.f64()}
+    return {"type": kind, "value": r.u32()}
+
+
+def _action(r):
+    return {
+        "session_id": r.string(),
+        "episode_id": r.string(),
+        "operator_id": r.string(),
+        "seq": r.u64(),
+        "sent_at_ns": r.u64(),
+        "payload": _action_payload(r),
+    }
+
+
+def _session_control(r):
+    return {
+        "session_id": r.string(),
+        "operator_id": r.string(),
+        "command": r.variant(CONTROL_COMMANDS, "ControlCommand"),
+    }
+
+
+def _join(r):
+    return {
+        "operator_id": r.string(),
+        "token": r.string(),
+        "client": r.string(),
+        "software_version": r.string(),
+    }
+
+
+_BODIES = {
+    "Action": _action,
+    "Observation": _observation,
+    "SessionControl": _session_control,
+    "SessionEvent": _session_event,
+    "Join": _join,
+    "JoinReply": _join_reply,
+    "Ack": lambda r: None,
+    "Refused": lambda r: {"reason": r.string()},
+}
+
+
+def decode_message(data):
+    """Decodes one framed message into `(name, value)`, e.g. `("Ack", None)` or
+    `("Observation", {...})`. Rejects what the Rust decoder rejects, with the same `kind`."""
+    data = memoryview(data)
+    if len(data) > MAX_MESSAGE_BYTES:
+        raise WireError("Oversize", f"{len(data)} bytes exceed {MAX_MESSAGE_BYTES}")
+    if len(data) < 2:
+        raise WireError("MissingHeader", f"{len(data)} bytes, need 2 for the version header")
+    (version,) = _U16.unpack_from(data, 0)
+    if version != PROTOCOL_VERSION:
+        raise WireError("UnknownVersion", f"version {version}, this client speaks 1")
+    r = _Reader(data, 2)
+    tag = r.u32()
+    name = MESSAGE_NAMES.get(tag)
+    if name is None:
+        raise WireError("Malformed", f"no message variant {tag}")
+    body = _BODIES.get(name)
+    if body is None:
+        raise WireError("Unsupported", f"{name} messages are not decoded by this client")
+    value = body(r)
+    if r.at != len(data):
+        raise WireError("TrailingBytes", f"{len(data) - r.at} bytes after a message of {r.at}")
+    return name, value
+
+
+def _expect(data, want):
+    name, value = decode_message(data)
+    if name != want:
+        raise WireError("Malformed", f"expected {want}, got {name}")
+    return value
+
+
+def decode_observation(data):
+    """An `Observation` from corral/v1/session/{session_id}/obs, as a dict."""
+    return _expect(data, "Observation")
+
+
+def decode_session_event(data):
+    """A `SessionEvent` from corral/v1/session/{session_id}/event, as a dict whose "kind" is
+    `{"type": "EpisodeStarted" | "EpisodeEnded" | "Warning" | "SessionClosed", ...fields}`."""
+    return _expect(data, "SessionEvent")
+
+
+def decode_join_reply(data):
+    """The reply to `encode_join`: `{"type": "Assigned", "value": assignment}`,
+    `{"type": "Refused", "reason": ...}` or `{"type": "NoWork", "reason": ..., "retry": ...}`."""
+    return _expect(data, "JoinReply")

@@ -1,0 +1,177 @@
+//! Raw command-line arguments. Resolved into role configs by `config.rs`.
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+
+/// corral: collect robot demonstrations from many operators at once.
+#[derive(Debug, Parser)]
+#[command(name = "corral", version, about, long_about = None)]
+pub struct Cli {
+    /// Configuration file (TOML); see config/corral.toml for every key.
+    #[arg(long, global = true, env = "CORRAL_CONFIG")]
+    pub config: Option<PathBuf>,
+    /// More logging (-v: info for every crate, -vv: debug). RUST_LOG overrides.
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    pub verbose: u8,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run everything on this machine: router, coordinator, workers, archiver and scripted
+    /// operators on loopback; collect; print a summary.
+    Up(UpArgs),
+    /// A Zenoh router: the rendezvous point of a multi-machine deployment.
+    Router(RouterArgs),
+    /// The coordinator.
+    Coordinator(CoordinatorArgs),
+    /// A simulator worker.
+    Worker(WorkerArgs),
+    /// The archiver.
+    Archiver(ArchiverArgs),
+    /// A teleop client (today: the scripted operator, `--bot`).
+    Teleop(TeleopArgs),
+    /// Dataset tools.
+    #[command(subcommand)]
+    Dataset(DatasetCommand),
+    /// Benchmarks.
+    Bench(BenchArgs),
+}
+
+/// How a role joins the bus; every flag overrides the config file's `[bus]`.
+#[derive(Debug, Args, Clone, Default)]
+pub struct BusArgs {
+    /// Zenoh mode: peer, client or router.
+    #[arg(long)]
+    pub mode: Option<String>,
+    /// Endpoint to connect to, e.g. tcp/10.0.0.5:7447 (repeatable).
+    #[arg(long)]
+    pub connect: Vec<String>,
+    /// Endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable).
+    #[arg(long)]
+    pub listen: Vec<String>,
+    /// Turn on multicast scouting (off by default: discovery stays explicit).
+    #[arg(long)]
+    pub multicast_scouting: bool,
+    /// A full Zenoh JSON5 config file (TLS, access control); the flags above apply on top.
+    #[arg(long)]
+    pub zenoh_config: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct UpArgs {
+    /// Scripted operators collecting at once.
+    #[arg(long, default_value_t = 3)]
+    pub operators: u32,
+    /// Episodes each operator collects.
+    #[arg(long, default_value_t = 4)]
+    pub episodes: u32,
+    /// Simulator workers.
+    #[arg(long, default_value_t = 2)]
+    pub workers: u32,
+    /// Sessions each worker hosts at once.
+    #[arg(long, default_value_t = 4)]
+    pub capacity: u32,
+    /// Tasks to collect, spread evenly (repeatable). Default: every task.
+    #[arg(long = "task")]
+    pub tasks: Vec<String>,
+    /// Dataset directory.
+    #[arg(long, default_value = "data")]
+    pub out: PathBuf,
+    /// Step once per action instead of in real time (fast, for scripted collection).
+    #[arg(long)]
+    pub lockstep: bool,
+    /// Router endpoint to listen on. Default: a free port on 127.0.0.1.
+    #[arg(long)]
+    pub listen: Option<String>,
+    /// Give up if collection takes longer than this many seconds.
+    #[arg(long, default_value_t = 600)]
+    pub timeout_s: u64,
+}
+
+#[derive(Debug, Args)]
+pub struct RouterArgs {
+    #[command(flatten)]
+    pub bus: BusArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct CoordinatorArgs {
+    #[command(flatten)]
+    pub bus: BusArgs,
+    /// Sessions run in lockstep (scripted operators).
+    #[arg(long)]
+    pub lockstep: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct WorkerArgs {
+    #[command(flatten)]
+    pub bus: BusArgs,
+    /// Worker id, unique in the fleet. Default: from the config file, else the host name.
+    #[arg(long)]
+    pub id: Option<String>,
+    /// Sessions hosted at once.
+    #[arg(long)]
+    pub capacity: Option<u32>,
+}
+
+#[derive(Debug, Args)]
+pub struct ArchiverArgs {
+    #[command(flatten)]
+    pub bus: BusArgs,
+    /// Dataset directory.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct TeleopArgs {
+    #[command(flatten)]
+    pub bus: BusArgs,
+    /// Drive with the scripted operator (the only client so far).
+    #[arg(long)]
+    pub bot: bool,
+    /// Operator id.
+    #[arg(long)]
+    pub operator: Option<String>,
+    /// Operator token (or CORRAL_TOKEN).
+    #[arg(long, env = "CORRAL_TOKEN", hide_env_values = true)]
+    pub token: Option<String>,
+    /// Scripted skill in [0, 1].
+    #[arg(long)]
+    pub skill: Option<f64>,
+    /// Stop after this many episodes.
+    #[arg(long)]
+    pub episodes: Option<u32>,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum DatasetCommand {
+    /// Episodes, steps, operators, robots, tasks, success rate and size of a dataset.
+    Info {
+        /// Dataset directory or one shard file.
+        path: PathBuf,
+    },
+}
+
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    #[command(subcommand)]
+    pub which: BenchWhich,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum BenchWhich {
+    /// Teleop round trip through corral vs raw Zenoh ping-pong at the same payload sizes.
+    Rtt {
+        /// Round trips to measure for each.
+        #[arg(long, default_value_t = 2000)]
+        samples: usize,
+        /// Task whose observations set the payload size.
+        #[arg(long, default_value = "pendulum-swingup")]
+        task: String,
+    },
+}

@@ -1,0 +1,140 @@
+//! `corral bench rtt`: corral's teleop round trip against raw Zenoh, measured in one run on the
+//! same router, so the ratio is what corral adds.
+
+use std::time::Duration;
+
+use anyhow::Context;
+use corral_bus::{Bus, BusConfig};
+use corral_coordinator::{CoordinatorConfig, OperatorEntry};
+use corral_teleop::{percentile, BotConfig};
+use corral_wire::teleop_to_worker::{Action, ActionPayload};
+use corral_wire::worker_to_teleop::Observation;
+use corral_wire::Message;
+use tokio_util::sync::CancellationToken;
+
+use crate::args::{BenchArgs, BenchWhich};
+
+pub async fn run(args: BenchArgs) -> anyhow::Result<()> {
+    match args.which {
+        BenchWhich::Rtt { samples, task } => rtt(samples, &task).await,
+    }
+}
+
+/// Encoded sizes of one action and one observation of `task`, as the worker would send them.
+fn payload_sizes(task: &str) -> anyhow::Result<(usize, usize)> {
+    let mut env = corral_sim::make_env(task)?;
+    let observed = env.reset(1);
+    let spec = env.spec().clone();
+    let image = match spec.cameras.first() {
+        Some(cam) => Some(env.render(cam)?),
+        None => None,
+    };
+    let mut bot = corral_sim::scripted::ScriptedOperator::new(task, 1, 1.0)?;
+    let action = Message::Action(Action {
+        session_id: "s1765728000000-1".into(),
+        episode_id: "s1765728000000-1-e000".into(),
+        operator_id: "bench".into(),
+        seq: 1,
+        sent_at_ns: corral_wire::unix_now_ns(),
+        payload: bot.act(&observed.state),
+    });
+    let obs = Message::Observation(Observation {
+        session_id: "s1765728000000-1".into(),
+        episode_id: "s1765728000000-1-e000".into(),
+        step: 1,
+        last_action_seq: Some(1),
+        episode_time_s: observed.sim_time_s,
+        worker_wall_ns: corral_wire::unix_now_ns(),
+        state: observed.state,
+        gripper: observed.gripper,
+        image,
+        reward: 0.0,
+        success: false,
+        done: false,
+    });
+    let _ = ActionPayload::Discrete(0);
+    Ok((corral_wire::encode(&action)?.len(), corral_wire::encode(&obs)?.len()))
+}
+
+async fn rtt(samples: usize, task: &str) -> anyhow::Result<()> {
+    let samples = samples.max(10);
+    let (action_bytes, obs_bytes) = payload_sizes(task)?;
+    let endpoint = corral_bus::free_tcp_endpoint()?;
+    let router = Bus::open(&BusConfig::router(vec![endpoint.clone()])).await?;
+    let client = || BusConfig::client(vec![endpoint.clone()]);
+    println!("corral bench rtt: task {task}, action {action_bytes} B, observation {obs_bytes} B, {samples} samples each, both through one local router");
+
+    // 1. Raw Zenoh: two sessions, the same payload sizes and QoS, no corral on either side.
+    let a = Bus::open(&client()).await?;
+    let b = Bus::open(&client()).await?;
+    let warmup = (samples / 10).max(20);
+    let mut raw = corral_bus::bench::raw_ping_pong(&a, &b, action_bytes, obs_bytes, samples + warmup)
+        .await
+        .context("raw zenoh ping-pong")?;
+    raw.drain(..warmup);
+    a.close().await;
+    b.close().await;
+
+    // 2. corral: a scripted operator in lockstep; each round trip is action published →
+    // worker validates and applies it in one physics step, renders, publishes → observation
+    // received by the operator.
+    let stop = CancellationToken::new();
+    let dir = tempdir()?;
+    let env = corral_sim::make_env(task)?;
+    let spec = env.spec().clone();
+    let episodes = (samples + warmup).div_ceil(spec.max_steps as usize / 2).max(1) as u32;
+    let plan = crate::up::plan_for(&[task.to_string()], episodes)?;
+    let archiver = tokio::spawn(corral_archiver::run(
+        corral_archiver::ArchiverConfig::new(client(), dir.clone()),
+        stop.clone().cancelled_owned(),
+    ));
+    let coordinator = tokio::spawn(corral_coordinator::run(
+        CoordinatorConfig {
+            bus: client(),
+            operators: vec![OperatorEntry { id: "bench".into(), token: "bench".into(), proficiency: "better".into() }],
+            plan,
+            episodes_per_session: episodes,
+            lockstep: true,
+        },
+        stop.clone().cancelled_owned(),
+        None,
+    ));
+    let mut wcfg = corral_worker::WorkerConfig::new("bench-worker", client());
+    wcfg.capacity = 1;
+    let worker = tokio::spawn(corral_worker::run(wcfg, stop.clone().cancelled_owned()));
+    let mut bcfg = BotConfig::new("bench", "bench", client());
+    bcfg.episodes = Some(episodes);
+    let report = corral_teleop::run_bot(bcfg, std::future::pending()).await.context("bench operator")?;
+    stop.cancel();
+    let _ = coordinator.await;
+    let _ = worker.await;
+    let _ = archiver.await;
+    router.close().await;
+    let _ = std::fs::remove_dir_all(&dir);
+
+    let mut corral = report.rtt.clone();
+    // Lockstep samples arrive in order of time in the report only after sorting; drop warm-up
+    // by count from the sorted tail ends symmetrically is wrong, so keep all but require enough.
+    if corral.len() < samples {
+        anyhow::bail!("only {} corral round trips measured (wanted {samples})", corral.len());
+    }
+    corral.sort();
+    raw.sort();
+    let stat = |v: &[Duration], p: f64| percentile(v, p).map_or(f64::NAN, |d| d.as_secs_f64() * 1e6);
+    let (r50, r99, c50, c99) = (stat(&raw, 50.0), stat(&raw, 99.0), stat(&corral, 50.0), stat(&corral, 99.0));
+    println!("{:<34} {:>10} {:>10} {:>8}", "", "p50 µs", "p99 µs", "n");
+    println!("{:<34} {:>10.0} {:>10.0} {:>8}", "raw zenoh ping-pong", r50, r99, raw.len());
+    println!("{:<34} {:>10.0} {:>10.0} {:>8}", "corral action→step→observation", c50, c99, corral.len());
+    println!(
+        "ratio corral/raw: p50 {:.2}× (target ≤ 1.5×), p99 {:.2}× (target ≤ 2×)",
+        c50 / r50,
+        c99 / r99
+    );
+    Ok(())
+}
+
+fn tempdir() -> anyhow::Result<std::path::PathBuf> {
+    let dir = std::env::temp_dir().join(format!("corral-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).with_context(|| format!("while creating {}", dir.display()))?;
+    Ok(dir)
+}

@@ -1,0 +1,221 @@
+//! The config file and the resolution of arguments + file into each role's validated config.
+//! Precedence: command-line flag, then config file, then built-in default.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use corral_bus::{BusConfig, Mode};
+use corral_coordinator::{CoordinatorConfig, OperatorEntry, Plan};
+use serde::Deserialize;
+
+use crate::args::{ArchiverArgs, BusArgs, CoordinatorArgs, RouterArgs, TeleopArgs, WorkerArgs};
+
+/// Where roles connect when nothing says otherwise.
+pub const DEFAULT_ROUTER: &str = "tcp/127.0.0.1:7447";
+/// Where the router listens when nothing says otherwise.
+pub const DEFAULT_ROUTER_LISTEN: &str = "tcp/0.0.0.0:7447";
+
+/// The whole config file; every section is optional.
+#[derive(Debug, Default, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FileConfig {
+    pub bus: Option<BusConfig>,
+    pub coordinator: CoordinatorSection,
+    pub worker: WorkerSection,
+    pub archiver: ArchiverSection,
+    pub teleop: TeleopSection,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CoordinatorSection {
+    pub episodes_per_session: Option<u32>,
+    pub lockstep: Option<bool>,
+    pub operators: Vec<OperatorEntry>,
+    pub plan: Option<Plan>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WorkerSection {
+    pub id: Option<String>,
+    pub capacity: Option<u32>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ArchiverSection {
+    pub out: Option<PathBuf>,
+    pub shard_max_bytes: Option<u64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TeleopSection {
+    pub operator: Option<String>,
+    pub token: Option<String>,
+    pub skill: Option<f64>,
+}
+
+impl FileConfig {
+    /// Loads the file if one is given; no file means all defaults.
+    pub fn load(path: Option<&Path>) -> anyhow::Result<FileConfig> {
+        let Some(path) = path else {
+            return Ok(FileConfig::default());
+        };
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("while reading config file {}", path.display()))?;
+        // toml's error names the line and column.
+        toml::from_str(&text).with_context(|| format!("in config file {}", path.display()))
+    }
+}
+
+fn parse_mode(s: &str) -> anyhow::Result<Mode> {
+    Ok(match s {
+        "peer" => Mode::Peer,
+        "client" => Mode::Client,
+        "router" => Mode::Router,
+        other => bail!("unknown zenoh mode `{other}` (peer, client or router)"),
+    })
+}
+
+/// Flags over file over `default`.
+fn bus(args: &BusArgs, file: &FileConfig, default: BusConfig) -> anyhow::Result<BusConfig> {
+    let mut cfg = file.bus.clone().unwrap_or(default);
+    if let Some(mode) = &args.mode {
+        cfg.mode = parse_mode(mode)?;
+    }
+    if !args.connect.is_empty() {
+        cfg.connect = args.connect.clone();
+    }
+    if !args.listen.is_empty() {
+        cfg.listen = args.listen.clone();
+    }
+    if args.multicast_scouting {
+        cfg.multicast_scouting = true;
+    }
+    if args.zenoh_config.is_some() {
+        cfg.zenoh_config = args.zenoh_config.clone();
+    }
+    // Catch a bad endpoint or file now, with the flag's name in the message.
+    cfg.to_zenoh().context("while resolving the bus configuration")?;
+    Ok(cfg)
+}
+
+fn client_default() -> BusConfig {
+    BusConfig::client(vec![DEFAULT_ROUTER.to_string()])
+}
+
+pub fn router_bus(args: &RouterArgs, file: &FileConfig) -> anyhow::Result<BusConfig> {
+    let mut cfg = bus(&args.bus, file, BusConfig::router(vec![DEFAULT_ROUTER_LISTEN.into()]))?;
+    cfg.mode = Mode::Router;
+    if cfg.listen.is_empty() {
+        cfg.listen = vec![DEFAULT_ROUTER_LISTEN.into()];
+    }
+    Ok(cfg)
+}
+
+pub fn coordinator(args: &CoordinatorArgs, file: &FileConfig) -> anyhow::Result<CoordinatorConfig> {
+    let c = &file.coordinator;
+    let Some(plan) = c.plan.clone() else {
+        bail!("the coordinator needs a plan: add [[coordinator.plan.tasks]] to the config file (see config/corral.toml)");
+    };
+    let cfg = CoordinatorConfig {
+        bus: bus(&args.bus, file, client_default())?,
+        operators: c.operators.clone(),
+        plan,
+        episodes_per_session: c.episodes_per_session.unwrap_or(10),
+        lockstep: args.lockstep || c.lockstep.unwrap_or(false),
+    };
+    cfg.validate()?;
+    Ok(cfg)
+}
+
+pub fn worker(args: &WorkerArgs, file: &FileConfig) -> anyhow::Result<corral_worker::WorkerConfig> {
+    let id = match args.id.clone().or_else(|| file.worker.id.clone()) {
+        Some(id) => id,
+        None => host_name().context("no --id given and the host name is unknown")?,
+    };
+    let mut cfg = corral_worker::WorkerConfig::new(&id, bus(&args.bus, file, client_default())?);
+    if let Some(c) = args.capacity.or(file.worker.capacity) {
+        cfg.capacity = c;
+    }
+    Ok(cfg)
+}
+
+pub fn archiver(args: &ArchiverArgs, file: &FileConfig) -> anyhow::Result<corral_archiver::ArchiverConfig> {
+    let out = args
+        .out
+        .clone()
+        .or_else(|| file.archiver.out.clone())
+        .unwrap_or_else(|| PathBuf::from("data"));
+    let mut cfg = corral_archiver::ArchiverConfig::new(bus(&args.bus, file, client_default())?, out);
+    if let Some(max) = file.archiver.shard_max_bytes {
+        cfg.writer.shard_max_bytes = max;
+    }
+    Ok(cfg)
+}
+
+pub fn bot(args: &TeleopArgs, file: &FileConfig) -> anyhow::Result<corral_teleop::BotConfig> {
+    if !args.bot {
+        bail!("only the scripted operator exists so far: pass --bot");
+    }
+    let t = &file.teleop;
+    let Some(operator) = args.operator.clone().or_else(|| t.operator.clone()) else {
+        bail!("--operator NAME is required");
+    };
+    let Some(token) = args.token.clone().or_else(|| t.token.clone()) else {
+        bail!("a token is required: --token, CORRAL_TOKEN or [teleop] token");
+    };
+    let mut cfg = corral_teleop::BotConfig::new(&operator, &token, bus(&args.bus, file, client_default())?);
+    if let Some(s) = args.skill.or(t.skill) {
+        if !(0.0..=1.0).contains(&s) {
+            bail!("--skill must be within [0, 1], got {s}");
+        }
+        cfg.skill = s;
+    }
+    cfg.episodes = args.episodes;
+    Ok(cfg)
+}
+
+fn host_name() -> Option<String> {
+    std::fs::read_to_string("/etc/hostname")
+        .ok()
+        .map(|s| s.trim().to_string())
+        .filter(|s| corral_bus::keys::is_valid_id(s))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_shipped_config_file_parses_and_resolves() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/corral.toml");
+        let file = FileConfig::load(Some(&path)).unwrap();
+        let args = CoordinatorArgs { bus: BusArgs::default(), lockstep: false };
+        let cfg = coordinator(&args, &file).unwrap();
+        assert!(!cfg.plan.tasks.is_empty());
+        assert!(!cfg.operators.is_empty());
+    }
+
+    #[test]
+    fn an_unknown_key_is_an_error_naming_the_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("c.toml");
+        std::fs::write(&path, "[worker]\ncapacity = 2\ncapacityy = 3\n").unwrap();
+        let err = format!("{:#}", FileConfig::load(Some(&path)).unwrap_err());
+        assert!(err.contains("capacityy"), "{err}");
+        assert!(err.contains("line 3"), "{err}");
+    }
+
+    #[test]
+    fn flags_override_the_file() {
+        let file: FileConfig = toml::from_str("[bus]\nmode = \"client\"\nconnect = [\"tcp/10.0.0.1:7447\"]\n").unwrap();
+        let args = BusArgs { connect: vec!["tcp/127.0.0.1:9999".into()], ..BusArgs::default() };
+        let cfg = bus(&args, &file, client_default()).unwrap();
+        assert_eq!(cfg.connect, vec!["tcp/127.0.0.1:9999".to_string()]);
+        let bad = BusArgs { mode: Some("hub".into()), ..BusArgs::default() };
+        assert!(bus(&bad, &file, client_default()).is_err());
+    }
+}

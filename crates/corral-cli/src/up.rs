@@ -1,0 +1,225 @@
+//! `corral up`: the whole system on one machine. A router on a loopback port, then the
+//! coordinator, archiver, workers and scripted operators, each a task with its own Zenoh
+//! session connected to that router — the same topology as a multi-machine deployment.
+
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use corral_bus::{Bus, BusConfig};
+use corral_coordinator::{CoordinatorConfig, OperatorEntry, Plan, PlanTask, Progress};
+use corral_teleop::{percentile, BotConfig, BotReport};
+use tokio::sync::watch;
+use tokio_util::sync::CancellationToken;
+
+use crate::args::UpArgs;
+
+/// The plan `up` collects: `operators × episodes` spread evenly over the tasks.
+pub fn plan_for(tasks: &[String], total: u32) -> anyhow::Result<Plan> {
+    if tasks.is_empty() {
+        bail!("no task to collect");
+    }
+    let n = tasks.len() as u32;
+    let mut out = Vec::new();
+    for (i, task) in tasks.iter().enumerate() {
+        let env = corral_sim::make_env(task).with_context(|| format!("task `{task}`"))?;
+        let spec = env.spec();
+        // The first `total % n` tasks take one more.
+        let target = total / n + u32::from((i as u32) < total % n);
+        if target > 0 {
+            out.push(PlanTask {
+                task_id: spec.task_id.clone(),
+                embodiment: spec.embodiment.clone(),
+                target_episodes: target,
+                control_rate_hz: spec.control_rate_hz,
+            });
+        }
+    }
+    Ok(Plan { tasks: out })
+}
+
+pub async fn run(args: UpArgs) -> anyhow::Result<()> {
+    if args.operators == 0 || args.episodes == 0 || args.workers == 0 || args.capacity == 0 {
+        bail!("--operators, --episodes, --workers and --capacity must be at least 1");
+    }
+    let tasks: Vec<String> = if args.tasks.is_empty() {
+        corral_sim::tasks().iter().map(|s| s.to_string()).collect()
+    } else {
+        args.tasks.clone()
+    };
+    let total = args.operators * args.episodes;
+    let plan = plan_for(&tasks, total)?;
+    let endpoint = match &args.listen {
+        Some(e) => e.clone(),
+        None => corral_bus::free_tcp_endpoint().context("while choosing a loopback port")?,
+    };
+    let started = Instant::now();
+    eprintln!(
+        "corral up: router on {endpoint}; {} workers × {} slots; {} operators × {} episodes; dataset {}",
+        args.workers, args.capacity, args.operators, args.episodes, args.out.display()
+    );
+
+    let router = Bus::open(&BusConfig::router(vec![endpoint.clone()]))
+        .await
+        .with_context(|| format!("while starting the router on {endpoint}"))?;
+    let client = || BusConfig::client(vec![endpoint.clone()]);
+
+    // Roles stop in order: operators, then coordinator and workers, then the archiver (so that
+    // every episode a worker still holds reaches it).
+    let stop_roles = CancellationToken::new();
+    let stop_archiver = CancellationToken::new();
+
+    let archiver = tokio::spawn(corral_archiver::run(
+        corral_archiver::ArchiverConfig::new(client(), args.out.clone()),
+        stop_archiver.clone().cancelled_owned(),
+    ));
+
+    let operators: Vec<OperatorEntry> = (0..args.operators)
+        .map(|i| OperatorEntry {
+            id: format!("op{}", i + 1),
+            token: random_token(i),
+            proficiency: ["better", "okay", "worse"][i as usize % 3].to_string(),
+        })
+        .collect();
+    let (progress_tx, mut progress_rx) = watch::channel(Progress::default());
+    let coordinator = tokio::spawn(corral_coordinator::run(
+        CoordinatorConfig {
+            bus: client(),
+            operators: operators.clone(),
+            plan: plan.clone(),
+            episodes_per_session: args.episodes,
+            lockstep: args.lockstep,
+        },
+        stop_roles.clone().cancelled_owned(),
+        Some(progress_tx),
+    ));
+
+    let mut workers = Vec::new();
+    for i in 0..args.workers {
+        let mut cfg = corral_worker::WorkerConfig::new(&format!("worker-{}", i + 1), client());
+        cfg.capacity = args.capacity;
+        workers.push(tokio::spawn(corral_worker::run(cfg, stop_roles.clone().cancelled_owned())));
+    }
+
+    let mut bots = Vec::new();
+    for (i, op) in operators.iter().enumerate() {
+        let mut cfg = BotConfig::new(&op.id, &op.token, client());
+        cfg.episodes = Some(args.episodes);
+        // Operators differ as people do: skill falls off with the proficiency label.
+        cfg.skill = [1.0, 0.8, 0.6][i % 3];
+        cfg.seed = i as u64 + 1;
+        bots.push(tokio::spawn(corral_teleop::run_bot(cfg, stop_roles.clone().cancelled_owned())));
+    }
+
+    let deadline = Duration::from_secs(args.timeout_s);
+    let mut reports = Vec::new();
+    let mut failures = Vec::new();
+    let collect = async {
+        for bot in bots {
+            match bot.await {
+                Ok(Ok(report)) => reports.push(report),
+                Ok(Err(e)) => failures.push(format!("operator: {e}")),
+                Err(e) => failures.push(format!("operator task: {e}")),
+            }
+        }
+        // Every recorded episode reaches the coordinator's count once the archiver has it.
+        let recorded: u32 = reports.iter().map(|r| r.episodes.len() as u32).sum();
+        let _ = progress_rx.wait_for(|p| p.total_committed() >= recorded).await;
+    };
+    let timed_out = tokio::time::timeout(deadline, collect).await.is_err();
+
+    stop_roles.cancel();
+    let progress = coordinator.await.context("coordinator task")?.context("coordinator")?;
+    let mut worker_lines = Vec::new();
+    for (i, w) in workers.into_iter().enumerate() {
+        match w.await.context("worker task")? {
+            Ok(r) => worker_lines.push(format!(
+                "  worker-{}: {} sessions, {} episodes committed, {} undelivered",
+                i + 1,
+                r.sessions,
+                r.episodes_committed,
+                r.episodes_undelivered
+            )),
+            Err(e) => failures.push(format!("worker-{}: {e}", i + 1)),
+        }
+    }
+    stop_archiver.cancel();
+    let archived = archiver.await.context("archiver task")?.context("archiver")?;
+    router.close().await;
+
+    println!("corral up: collected in {:.1} s", started.elapsed().as_secs_f64());
+    for r in &reports {
+        println!("  {}", bot_line(r));
+    }
+    for l in &worker_lines {
+        println!("{l}");
+    }
+    print_progress(&progress);
+    println!(
+        "  archiver: {} committed, {} duplicates, {} refused",
+        archived.committed, archived.duplicates, archived.refused
+    );
+    let reader = corral_dataset::DatasetReader::open(&args.out)
+        .with_context(|| format!("while reopening {}", args.out.display()))?;
+    println!("{}", reader.info().context("while summarising the dataset")?);
+
+    if timed_out {
+        bail!("collection did not finish within {} s", args.timeout_s);
+    }
+    if !failures.is_empty() {
+        bail!("{} role(s) failed: {}", failures.len(), failures.join("; "));
+    }
+    Ok(())
+}
+
+fn print_progress(p: &Progress) {
+    let tasks: BTreeMap<_, _> = p.committed.iter().collect();
+    for (task, n) in tasks {
+        let target = p.targets.get(task).copied().unwrap_or(0);
+        let ok = p.successes.get(task).copied().unwrap_or(0);
+        println!("  plan {task}: {n}/{target} committed, {ok} successful");
+    }
+}
+
+/// One line per operator: episodes, outcomes and measured round trips.
+pub fn bot_line(r: &BotReport) -> String {
+    let ok = r
+        .episodes
+        .iter()
+        .filter(|e| e.outcome == corral_wire::record::EpisodeOutcome::Success)
+        .count();
+    let steps: u32 = r.episodes.iter().map(|e| e.steps).sum();
+    let fmt = |d: Option<Duration>| d.map_or("-".into(), |d| format!("{:.0} µs", d.as_secs_f64() * 1e6));
+    format!(
+        "{}: {} episodes ({ok} successful, {steps} steps) in {} session(s); action→observation p50 {} p99 {}; {}",
+        r.operator_id,
+        r.episodes.len(),
+        r.sessions.len(),
+        fmt(percentile(&r.rtt, 50.0)),
+        fmt(percentile(&r.rtt, 99.0)),
+        r.stop_reason
+    )
+}
+
+/// A per-run token for an embedded operator (never leaves the process).
+fn random_token(i: u32) -> String {
+    use std::hash::{BuildHasher, Hasher};
+    let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+    h.write_u32(i);
+    h.write_u64(corral_wire::unix_now_ns());
+    format!("{:016x}", h.finish())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_plan_spreads_the_total_over_tasks() {
+        let tasks = vec!["pendulum-swingup".to_string(), "cartpole-balance".to_string()];
+        let plan = plan_for(&tasks, 7).unwrap();
+        let targets: Vec<u32> = plan.tasks.iter().map(|t| t.target_episodes).collect();
+        assert_eq!(targets, vec![4, 3]);
+        assert!(plan_for(&["nope".to_string()], 3).is_err());
+    }
+}

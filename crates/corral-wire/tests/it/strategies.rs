@@ -1,0 +1,486 @@
+//! proptest strategies for every type of the protocol, and one sample value of every `Message`
+//! variant for the tests that want full coverage without randomness.
+//!
+//! Floats never include NaN here, so that `decode(encode(m)) == m` can use `PartialEq`; NaN
+//! payloads are covered separately (`roundtrip::nan_round_trips_bit_exact`).
+
+use corral_wire::Message;
+use corral_wire::coordinator_to_worker::{CloseSession, OpenSession, OpenSessionReply};
+use corral_wire::record::{
+    ActionKind, ActionSpace, CameraImage, EpisodeMeta, EpisodeOutcome, GripperState, ImageEncoding,
+    Pose, RobotState, Step, StepTimes,
+};
+use corral_wire::teleop_to_coordinator::{Assignment, Join, JoinReply};
+use corral_wire::teleop_to_worker::{Action, ActionPayload, ControlCommand, SessionControl};
+use corral_wire::worker_to_archiver::{CommitReply, EpisodeRecord};
+use corral_wire::worker_to_coordinator::{EpisodeReport, WorkerHello};
+use corral_wire::worker_to_teleop::{Observation, SessionEvent, SessionEventKind};
+use proptest::collection::vec;
+use proptest::option;
+use proptest::prelude::*;
+
+/// Any string, including non-ASCII and empty.
+pub fn text() -> impl Strategy<Value = String> {
+    ".{0,12}"
+}
+
+/// Any f64 but NaN: zeros of both signs, subnormals, infinities, normals.
+pub fn real() -> impl Strategy<Value = f64> {
+    any::<f64>().prop_filter("NaN != NaN", |x| !x.is_nan())
+}
+
+fn reals(max: usize) -> impl Strategy<Value = Vec<f64>> {
+    vec(real(), 0..max)
+}
+
+fn texts(max: usize) -> impl Strategy<Value = Vec<String>> {
+    vec(text(), 0..max)
+}
+
+pub fn pose() -> impl Strategy<Value = Pose> {
+    ([real(), real(), real()], [real(), real(), real(), real()]).prop_map(
+        |(position, orientation)| Pose {
+            position,
+            orientation,
+        },
+    )
+}
+
+pub fn robot_state() -> impl Strategy<Value = RobotState> {
+    (reals(6), reals(6), option::of(pose())).prop_map(
+        |(joint_positions, joint_velocities, ee_pose)| RobotState {
+            joint_positions,
+            joint_velocities,
+            ee_pose,
+        },
+    )
+}
+
+pub fn gripper_state() -> impl Strategy<Value = GripperState> {
+    (real(), real()).prop_map(|(width_m, force_n)| GripperState { width_m, force_n })
+}
+
+pub fn image_encoding() -> impl Strategy<Value = ImageEncoding> {
+    prop_oneof![
+        Just(ImageEncoding::PngRgb8),
+        Just(ImageEncoding::PngDepthMm16),
+        Just(ImageEncoding::RawRgb8),
+    ]
+}
+
+pub fn camera_image() -> impl Strategy<Value = CameraImage> {
+    (
+        text(),
+        any::<u32>(),
+        any::<u32>(),
+        image_encoding(),
+        vec(any::<u8>(), 0..48),
+    )
+        .prop_map(|(camera, width, height, encoding, data)| CameraImage {
+            camera,
+            width,
+            height,
+            encoding,
+            data,
+        })
+}
+
+pub fn step_times() -> impl Strategy<Value = StepTimes> {
+    (
+        real(),
+        any::<u64>(),
+        option::of(any::<u64>()),
+        option::of(any::<u64>()),
+    )
+        .prop_map(
+            |(sim_time_s, worker_wall_ns, operator_sent_ns, worker_received_ns)| StepTimes {
+                sim_time_s,
+                worker_wall_ns,
+                operator_sent_ns,
+                worker_received_ns,
+            },
+        )
+}
+
+pub fn action_payload() -> impl Strategy<Value = ActionPayload> {
+    prop_oneof![
+        reals(8).prop_map(ActionPayload::JointPositions),
+        (
+            [real(), real(), real()],
+            [real(), real(), real()],
+            option::of(real())
+        )
+            .prop_map(|(translation, rotation, gripper)| {
+                ActionPayload::EndEffectorDelta {
+                    translation,
+                    rotation,
+                    gripper,
+                }
+            }),
+        real().prop_map(ActionPayload::Gripper),
+        any::<u32>().prop_map(ActionPayload::Discrete),
+        reals(8).prop_map(ActionPayload::JointEfforts),
+    ]
+}
+
+pub fn action_kind() -> impl Strategy<Value = ActionKind> {
+    prop_oneof![
+        Just(ActionKind::JointEfforts),
+        Just(ActionKind::JointPositions),
+        Just(ActionKind::EndEffectorDelta),
+        Just(ActionKind::Gripper),
+        any::<u32>().prop_map(|n| ActionKind::Discrete { n }),
+    ]
+}
+
+pub fn action_space() -> impl Strategy<Value = ActionSpace> {
+    (action_kind(), reals(4), reals(4), texts(4)).prop_map(|(kind, low, high, names)| ActionSpace {
+        kind,
+        low,
+        high,
+        names,
+    })
+}
+
+pub fn episode_outcome() -> impl Strategy<Value = EpisodeOutcome> {
+    prop_oneof![
+        Just(EpisodeOutcome::Success),
+        Just(EpisodeOutcome::Failure),
+        Just(EpisodeOutcome::Truncated),
+        Just(EpisodeOutcome::Aborted),
+    ]
+}
+
+pub fn step() -> impl Strategy<Value = Step> {
+    (
+        (text(), text(), any::<u32>(), step_times(), robot_state()),
+        (
+            option::of(gripper_state()),
+            option::of(action_payload()),
+            option::of(any::<u64>()),
+            reals(6),
+            real(),
+            any::<bool>(),
+            vec(camera_image(), 0..3),
+        ),
+    )
+        .prop_map(
+            |(
+                (episode_id, task_id, index, times, state),
+                (gripper, action_commanded, action_seq, action_executed, reward, success, images),
+            )| Step {
+                episode_id,
+                task_id,
+                index,
+                times,
+                state,
+                gripper,
+                action_commanded,
+                action_seq,
+                action_executed,
+                reward,
+                success,
+                images,
+            },
+        )
+}
+
+pub fn episode_meta() -> impl Strategy<Value = EpisodeMeta> {
+    (
+        (text(), text(), text(), text(), text(), text()),
+        (
+            real(),
+            any::<u64>(),
+            any::<bool>(),
+            episode_outcome(),
+            any::<u32>(),
+            any::<u64>(),
+        ),
+        (
+            any::<u64>(),
+            text(),
+            text(),
+            text(),
+            texts(6),
+            action_space(),
+        ),
+    )
+        .prop_map(
+            |(
+                (episode_id, task_id, operator_id, proficiency, embodiment, instruction),
+                (control_rate_hz, seed, success, outcome, length, started_at_ns),
+                (ended_at_ns, session_id, worker_id, software_version, joint_names, action_space),
+            )| EpisodeMeta {
+                episode_id,
+                task_id,
+                operator_id,
+                proficiency,
+                embodiment,
+                instruction,
+                control_rate_hz,
+                seed,
+                success,
+                outcome,
+                length,
+                started_at_ns,
+                ended_at_ns,
+                session_id,
+                worker_id,
+                software_version,
+                joint_names,
+                action_space,
+            },
+        )
+}
+
+pub fn action() -> impl Strategy<Value = Action> {
+    (
+        text(),
+        text(),
+        text(),
+        any::<u64>(),
+        any::<u64>(),
+        action_payload(),
+    )
+        .prop_map(
+            |(session_id, episode_id, operator_id, seq, sent_at_ns, payload)| Action {
+                session_id,
+                episode_id,
+                operator_id,
+                seq,
+                sent_at_ns,
+                payload,
+            },
+        )
+}
+
+pub fn control_command() -> impl Strategy<Value = ControlCommand> {
+    prop_oneof![
+        Just(ControlCommand::StartEpisode),
+        Just(ControlCommand::Discard),
+        Just(ControlCommand::EndSession),
+    ]
+}
+
+pub fn session_control() -> impl Strategy<Value = SessionControl> {
+    (text(), text(), control_command()).prop_map(|(session_id, operator_id, command)| {
+        SessionControl {
+            session_id,
+            operator_id,
+            command,
+        }
+    })
+}
+
+pub fn observation() -> impl Strategy<Value = Observation> {
+    (
+        (
+            text(),
+            text(),
+            any::<u32>(),
+            option::of(any::<u64>()),
+            real(),
+            any::<u64>(),
+        ),
+        (
+            robot_state(),
+            option::of(gripper_state()),
+            option::of(camera_image()),
+            real(),
+            any::<bool>(),
+            any::<bool>(),
+        ),
+    )
+        .prop_map(
+            |(
+                (session_id, episode_id, step, last_action_seq, episode_time_s, worker_wall_ns),
+                (state, gripper, image, reward, success, done),
+            )| Observation {
+                session_id,
+                episode_id,
+                step,
+                last_action_seq,
+                episode_time_s,
+                worker_wall_ns,
+                state,
+                gripper,
+                image,
+                reward,
+                success,
+                done,
+            },
+        )
+}
+
+pub fn session_event_kind() -> impl Strategy<Value = SessionEventKind> {
+    prop_oneof![
+        (text(), text(), any::<u64>(), any::<u32>()).prop_map(
+            |(episode_id, instruction, seed, index)| SessionEventKind::EpisodeStarted {
+                episode_id,
+                instruction,
+                seed,
+                index,
+            }
+        ),
+        (text(), episode_outcome(), any::<u32>()).prop_map(|(episode_id, outcome, steps)| {
+            SessionEventKind::EpisodeEnded {
+                episode_id,
+                outcome,
+                steps,
+            }
+        }),
+        text().prop_map(|message| SessionEventKind::Warning { message }),
+        (text(), any::<u32>()).prop_map(|(reason, episodes_recorded)| {
+            SessionEventKind::SessionClosed {
+                reason,
+                episodes_recorded,
+            }
+        }),
+    ]
+}
+
+pub fn session_event() -> impl Strategy<Value = SessionEvent> {
+    (text(), any::<u64>(), session_event_kind()).prop_map(|(session_id, at_ns, kind)| {
+        SessionEvent {
+            session_id,
+            at_ns,
+            kind,
+        }
+    })
+}
+
+pub fn join() -> impl Strategy<Value = Join> {
+    (text(), text(), text(), text()).prop_map(|(operator_id, token, client, software_version)| {
+        Join {
+            operator_id,
+            token,
+            client,
+            software_version,
+        }
+    })
+}
+
+pub fn assignment() -> impl Strategy<Value = Assignment> {
+    (
+        (text(), text(), text(), text(), text(), text()),
+        (real(), any::<u32>(), action_space(), any::<bool>()),
+    )
+        .prop_map(
+            |(
+                (session_id, operator_id, worker_id, task_id, embodiment, instruction),
+                (control_rate_hz, max_episodes, action_space, lockstep),
+            )| Assignment {
+                session_id,
+                operator_id,
+                worker_id,
+                task_id,
+                embodiment,
+                instruction,
+                control_rate_hz,
+                max_episodes,
+                action_space,
+                lockstep,
+            },
+        )
+}
+
+pub fn join_reply() -> impl Strategy<Value = JoinReply> {
+    prop_oneof![
+        assignment().prop_map(JoinReply::Assigned),
+        text().prop_map(|reason| JoinReply::Refused { reason }),
+        (text(), any::<bool>()).prop_map(|(reason, retry)| JoinReply::NoWork { reason, retry }),
+    ]
+}
+
+pub fn worker_hello() -> impl Strategy<Value = WorkerHello> {
+    (text(), any::<u32>(), texts(4), texts(4), text()).prop_map(
+        |(worker_id, capacity, embodiments, active_sessions, software_version)| WorkerHello {
+            worker_id,
+            capacity,
+            embodiments,
+            active_sessions,
+            software_version,
+        },
+    )
+}
+
+pub fn open_session() -> impl Strategy<Value = OpenSession> {
+    (assignment(), text(), any::<u64>()).prop_map(|(assignment, proficiency, seed_base)| {
+        OpenSession {
+            assignment,
+            proficiency,
+            seed_base,
+        }
+    })
+}
+
+pub fn open_session_reply() -> impl Strategy<Value = OpenSessionReply> {
+    prop_oneof![
+        (text(), action_space()).prop_map(|(instruction, action_space)| OpenSessionReply::Opened {
+            instruction,
+            action_space
+        }),
+        text().prop_map(|reason| OpenSessionReply::Refused { reason }),
+    ]
+}
+
+pub fn close_session() -> impl Strategy<Value = CloseSession> {
+    (text(), text()).prop_map(|(session_id, reason)| CloseSession { session_id, reason })
+}
+
+pub fn episode_record() -> impl Strategy<Value = EpisodeRecord> {
+    (episode_meta(), vec(step(), 0..3)).prop_map(|(meta, steps)| EpisodeRecord { meta, steps })
+}
+
+pub fn commit_reply() -> impl Strategy<Value = CommitReply> {
+    prop_oneof![
+        text().prop_map(|episode_id| CommitReply::Committed { episode_id }),
+        text().prop_map(|episode_id| CommitReply::AlreadyCommitted { episode_id }),
+        (text(), text())
+            .prop_map(|(episode_id, reason)| CommitReply::Failed { episode_id, reason }),
+    ]
+}
+
+pub fn episode_report() -> impl Strategy<Value = EpisodeReport> {
+    (episode_meta(), any::<bool>()).prop_map(|(meta, committed)| EpisodeReport { meta, committed })
+}
+
+/// Any message, every variant equally likely.
+pub fn message() -> impl Strategy<Value = Message> {
+    prop_oneof![
+        action().prop_map(Message::Action),
+        observation().prop_map(Message::Observation),
+        session_control().prop_map(Message::SessionControl),
+        session_event().prop_map(Message::SessionEvent),
+        join().prop_map(Message::Join),
+        join_reply().prop_map(Message::JoinReply),
+        worker_hello().prop_map(Message::WorkerHello),
+        open_session().prop_map(Message::OpenSession),
+        open_session_reply().prop_map(Message::OpenSessionReply),
+        close_session().prop_map(Message::CloseSession),
+        episode_record().prop_map(|r| Message::EpisodeRecord(Box::new(r))),
+        commit_reply().prop_map(Message::CommitReply),
+        episode_report().prop_map(Message::EpisodeReport),
+        Just(Message::Ack),
+        text().prop_map(|reason| Message::Refused { reason }),
+    ]
+}
+
+/// Every `Message` variant name, in tag order (the `u32` after the version header).
+pub const MESSAGE_KINDS: [&str; 15] = [
+    "Action",
+    "Observation",
+    "SessionControl",
+    "SessionEvent",
+    "Join",
+    "JoinReply",
+    "WorkerHello",
+    "OpenSession",
+    "OpenSessionReply",
+    "CloseSession",
+    "EpisodeRecord",
+    "CommitReply",
+    "EpisodeReport",
+    "Ack",
+    "Refused",
+];
