@@ -15,7 +15,9 @@ use args::{Cli, Command, DatasetCommand};
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    init_logging(cli.verbose);
+    // `up` runs every role in one process: their per-episode logs would drown the summary.
+    let quiet = matches!(cli.command, Command::Up(_) | Command::Bench(_) | Command::Dataset(_));
+    init_logging(cli.verbose, quiet);
     // Zenoh needs a multi-threaded runtime (it panics on current_thread).
     let runtime = match tokio::runtime::Builder::new_multi_thread().enable_all().build() {
         Ok(rt) => rt,
@@ -33,10 +35,11 @@ fn main() -> ExitCode {
     }
 }
 
-fn init_logging(verbose: u8) {
-    let default = match verbose {
-        0 => "warn,corral=info",
-        1 => "info",
+fn init_logging(verbose: u8, quiet: bool) {
+    let default = match (verbose, quiet) {
+        (0, true) => "warn",
+        (0, false) => "warn,corral_cli=info,corral_worker=info,corral_coordinator=info,corral_archiver=info,corral_teleop=info",
+        (1, _) => "info",
         _ => "debug",
     };
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
@@ -44,6 +47,7 @@ fn init_logging(verbose: u8) {
     tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_target(false)
         .init();
 }

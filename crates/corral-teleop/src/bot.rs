@@ -79,6 +79,9 @@ pub struct BotReport {
     pub stop_reason: String,
 }
 
+/// Answer a repeated observation only if our last answer to that step is at least this old.
+const RESEND_AFTER: Duration = Duration::from_millis(200);
+
 struct SessionBus {
     obs: Latest,
     events: Queue,
@@ -200,6 +203,7 @@ async fn drive_episode(
     report: &mut BotReport,
 ) -> Result<(EpisodeOutcome, u32), TeleopError> {
     let mut in_flight: Option<(u64, Instant)> = None;
+    let mut acted: Option<(u32, Instant)> = None;
     loop {
         tokio::select! {
             biased;
@@ -232,6 +236,16 @@ async fn drive_episode(
                 if obs.done {
                     continue; // the EpisodeEnded event follows
                 }
+                // A repeated observation means the worker is still waiting at a step this bot
+                // already answered: the action was lost, answer again (with a new sequence
+                // number, as any new action). A duplicate that merely crossed our action in
+                // flight is ignored.
+                if let Some((step, at)) = acted {
+                    if obs.step < step || (obs.step == step && at.elapsed() < RESEND_AFTER) {
+                        continue;
+                    }
+                }
+                acted = Some((obs.step, Instant::now()));
                 *seq += 1;
                 let action = Action {
                     session_id: a.session_id.clone(),

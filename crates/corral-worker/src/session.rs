@@ -16,6 +16,10 @@ use tokio_util::sync::CancellationToken;
 
 use crate::WorkerError;
 
+/// In lockstep, how long without an accepted action before the last observation is sent again
+/// (observations travel with Drop and may, rarely, be lost; the operator would wait forever).
+const LOCKSTEP_RESEND: Duration = Duration::from_millis(300);
+
 pub(crate) struct SessionContext {
     pub bus: Bus,
     pub worker_id: String,
@@ -222,6 +226,8 @@ fn accept(
 /// What woke the control loop.
 enum Wake {
     Tick,
+    /// Lockstep only: no action for a while; the last observation may have been lost.
+    Resend,
     Action(Option<Received>),
     Control(Option<Request>),
     Cancelled,
@@ -265,9 +271,7 @@ async fn run_episode(
     };
     let mut image = render(env);
     let started_at_ns = unix_now_ns();
-    publish_obs(
-        &ch.obs,
-        Observation {
+    let mut last_obs = Observation {
             session_id: sid.to_string(),
             episode_id: episode_id.clone(),
             step: 0,
@@ -280,12 +284,12 @@ async fn run_episode(
             reward: 0.0,
             success: false,
             done: false,
-        },
-    )
-    .await;
+        };
+    publish_obs(&ch.obs, last_obs.clone()).await;
 
-    // Actions from before this episode never drive it.
-    let _ = ch.actions.take();
+    // Actions still in the slot from the previous episode carry its id and are rejected by
+    // `accept`; an action for this episode may already be here (the operator answers the
+    // first observation quickly), so the slot is not cleared.
     let period = Duration::from_secs_f64(1.0 / a.control_rate_hz);
     let mut ticker = tokio::time::interval(period);
     ticker.set_missed_tick_behavior(MissedTickBehavior::Skip);
@@ -302,6 +306,7 @@ async fn run_episode(
             r = ch.control.recv() => Wake::Control(r),
             r = ch.actions.changed(), if a.lockstep => Wake::Action(r),
             _ = ticker.tick(), if !a.lockstep => Wake::Tick,
+            () = tokio::time::sleep(LOCKSTEP_RESEND), if a.lockstep => Wake::Resend,
         };
         match wake {
             Wake::Cancelled => {
@@ -355,6 +360,10 @@ async fn run_episode(
                 }
                 continue;
             }
+            Wake::Resend => {
+                publish_obs(&ch.obs, last_obs.clone()).await;
+                continue;
+            }
             Wake::Action(Some(received)) => {
                 match accept(received, sid, &episode_id, &spec.action_space, last_seq, rejections) {
                     Some(c) => current = Some(c),
@@ -379,9 +388,7 @@ async fn run_episode(
         let next_image = render(env);
         let done = result.terminated || result.truncated;
         let step_index = steps.len() as u32;
-        publish_obs(
-            &ch.obs,
-            Observation {
+        last_obs = Observation {
                 session_id: sid.to_string(),
                 episode_id: episode_id.clone(),
                 step: step_index + 1,
@@ -394,9 +401,8 @@ async fn run_episode(
                 reward: result.reward,
                 success: result.success,
                 done,
-            },
-        )
-        .await;
+            };
+        publish_obs(&ch.obs, last_obs.clone()).await;
         steps.push(Step {
             episode_id: episode_id.clone(),
             task_id: a.task_id.clone(),
