@@ -208,7 +208,17 @@ impl Bus {
         message: &Message,
         timeout: Duration,
     ) -> Result<Message, BusError> {
-        let bytes = encode(message)?;
+        self.query_bytes(key, encode(message)?, timeout).await
+    }
+
+    /// Sends a query with a payload as it is (foreign clients, malformed-input tests) and
+    /// returns the first reply that decodes.
+    pub async fn query_bytes(
+        &self,
+        key: &str,
+        bytes: Vec<u8>,
+        timeout: Duration,
+    ) -> Result<Message, BusError> {
         let replies = self
             .session
             .get(key.to_string())

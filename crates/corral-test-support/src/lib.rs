@@ -1,1 +1,206 @@
-//! Test support: free ports, timeouts, wiring sessions together.
+//! Test support shared by corral's integration and end-to-end tests: a timeout on every await,
+//! free loopback endpoints, and [`LocalStack`], which wires a router, coordinator, archiver and
+//! workers together in-process on an ephemeral port, each role with its own Zenoh session.
+//!
+//! ```no_run
+//! # async fn demo() {
+//! use corral_test_support::{within, LocalStack, StackOptions};
+//! let dir = std::env::temp_dir().join("demo-dataset");
+//! let stack = LocalStack::start(StackOptions::new(&dir)).await;
+//! // … run operators against stack.client() …
+//! let done = within(30, "stack shutdown", stack.stop()).await;
+//! # }
+//! ```
+
+// Test support panics by design: a failed precondition is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::future::Future;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use corral_bus::{Bus, BusConfig};
+use corral_coordinator::{CoordinatorConfig, OperatorEntry, Plan, PlanTask, Progress};
+use tokio::sync::watch;
+use tokio::task::JoinHandle;
+use tokio_util::sync::CancellationToken;
+
+/// Awaits `fut` for at most `secs` seconds; panics naming `what` if it takes longer, so a hung
+/// test fails with a reason instead of eating CI.
+pub async fn within<F: Future>(secs: u64, what: &str, fut: F) -> F::Output {
+    match tokio::time::timeout(Duration::from_secs(secs), fut).await {
+        Ok(v) => v,
+        Err(_) => panic!("timed out after {secs} s: {what}"),
+    }
+}
+
+/// A free TCP endpoint on loopback.
+pub fn free_endpoint() -> String {
+    corral_bus::free_tcp_endpoint().expect("a free loopback port")
+}
+
+/// What to start.
+#[derive(Debug, Clone)]
+pub struct StackOptions {
+    /// Dataset directory.
+    pub out: PathBuf,
+    /// Registered operators `(id, token, proficiency)`.
+    pub operators: Vec<(String, String, String)>,
+    /// Plan lines `(task, embodiment, target, rate)`.
+    pub plan: Vec<(String, String, u32, f64)>,
+    /// Episodes per session.
+    pub episodes_per_session: u32,
+    /// Lockstep sessions.
+    pub lockstep: bool,
+    /// Worker ids (each with capacity `capacity`).
+    pub workers: Vec<String>,
+    /// Sessions per worker.
+    pub capacity: u32,
+}
+
+impl StackOptions {
+    /// Two operators (`alice`/better, `bob`/okay), one worker `w1` of capacity 4, lockstep, a
+    /// plan of 2 pendulum + 2 cart-pole episodes, 2 episodes per session.
+    pub fn new(out: &Path) -> StackOptions {
+        StackOptions {
+            out: out.to_path_buf(),
+            operators: vec![
+                ("alice".into(), "alice-token".into(), "better".into()),
+                ("bob".into(), "bob-token".into(), "okay".into()),
+            ],
+            plan: vec![
+                ("pendulum-swingup".into(), "pendulum".into(), 2, 20.0),
+                ("cartpole-balance".into(), "cartpole".into(), 2, 50.0),
+            ],
+            episodes_per_session: 2,
+            lockstep: true,
+            workers: vec!["w1".into()],
+            capacity: 4,
+        }
+    }
+}
+
+/// Roles running in this process, connected through one router on an ephemeral port.
+#[derive(Debug)]
+pub struct LocalStack {
+    /// The router's endpoint.
+    pub endpoint: String,
+    router: Bus,
+    stop_roles: CancellationToken,
+    stop_archiver: CancellationToken,
+    coordinator: JoinHandle<Result<Progress, corral_coordinator::CoordinatorError>>,
+    workers: Vec<JoinHandle<Result<corral_worker::WorkerReport, corral_worker::WorkerError>>>,
+    archiver: JoinHandle<Result<corral_archiver::ArchiverReport, corral_archiver::ArchiverError>>,
+    /// Plan progress, updated by the coordinator.
+    pub progress: watch::Receiver<Progress>,
+}
+
+/// What the roles reported when stopped.
+#[derive(Debug)]
+pub struct StackReport {
+    /// Coordinator's final progress.
+    pub progress: Progress,
+    /// Per worker.
+    pub workers: Vec<corral_worker::WorkerReport>,
+    /// Archiver.
+    pub archiver: corral_archiver::ArchiverReport,
+}
+
+impl LocalStack {
+    /// Starts router, archiver, coordinator and workers; returns once the coordinator knows
+    /// every worker.
+    pub async fn start(options: StackOptions) -> LocalStack {
+        let endpoint = free_endpoint();
+        let router = Bus::open(&BusConfig::router(vec![endpoint.clone()])).await.unwrap();
+        let client = BusConfig::client(vec![endpoint.clone()]);
+        let stop_roles = CancellationToken::new();
+        let stop_archiver = CancellationToken::new();
+        let archiver = tokio::spawn(corral_archiver::run(
+            corral_archiver::ArchiverConfig::new(client.clone(), options.out.clone()),
+            stop_archiver.clone().cancelled_owned(),
+        ));
+        let (tx, progress) = watch::channel(Progress::default());
+        let config = CoordinatorConfig {
+            bus: client.clone(),
+            operators: options
+                .operators
+                .iter()
+                .map(|(id, token, proficiency)| OperatorEntry {
+                    id: id.clone(),
+                    token: token.clone(),
+                    proficiency: proficiency.clone(),
+                })
+                .collect(),
+            plan: Plan {
+                tasks: options
+                    .plan
+                    .iter()
+                    .map(|(t, e, n, r)| PlanTask {
+                        task_id: t.clone(),
+                        embodiment: e.clone(),
+                        target_episodes: *n,
+                        control_rate_hz: *r,
+                    })
+                    .collect(),
+            },
+            episodes_per_session: options.episodes_per_session,
+            lockstep: options.lockstep,
+        };
+        let coordinator = tokio::spawn(corral_coordinator::run(
+            config,
+            stop_roles.clone().cancelled_owned(),
+            Some(tx),
+        ));
+        let workers = options
+            .workers
+            .iter()
+            .map(|id| {
+                let mut cfg = corral_worker::WorkerConfig::new(id, client.clone());
+                cfg.capacity = options.capacity;
+                tokio::spawn(corral_worker::run(cfg, stop_roles.clone().cancelled_owned()))
+            })
+            .collect();
+        let mut stack = LocalStack {
+            endpoint,
+            router,
+            stop_roles,
+            stop_archiver,
+            coordinator,
+            workers,
+            archiver,
+            progress,
+        };
+        let n = options.workers.len() as u32;
+        within(20, "workers registering with the coordinator", stack.progress.wait_for(|p| p.workers >= n))
+            .await
+            .unwrap();
+        stack
+    }
+
+    /// A client bus config pointing at this stack's router.
+    pub fn client(&self) -> BusConfig {
+        BusConfig::client(vec![self.endpoint.clone()])
+    }
+
+    /// Waits until at least `n` episodes are committed and counted.
+    pub async fn wait_committed(&mut self, n: u32, secs: u64) -> Progress {
+        within(secs, &format!("{n} episodes committed"), self.progress.wait_for(|p| p.total_committed() >= n))
+            .await
+            .unwrap()
+            .clone()
+    }
+
+    /// Stops coordinator and workers, then the archiver; returns what they reported.
+    pub async fn stop(self) -> StackReport {
+        self.stop_roles.cancel();
+        let progress = self.coordinator.await.unwrap().unwrap();
+        let mut workers = Vec::new();
+        for w in self.workers {
+            workers.push(w.await.unwrap().unwrap());
+        }
+        self.stop_archiver.cancel();
+        let archiver = self.archiver.await.unwrap().unwrap();
+        self.router.close().await;
+        StackReport { progress, workers, archiver }
+    }
+}

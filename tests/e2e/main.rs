@@ -1,0 +1,13 @@
+//! End-to-end tests of corral: real roles, real Zenoh on loopback, real datasets read back.
+//!
+//! - `multiprocess`: every role as its own `corral` process, as on several machines.
+//! - `inprocess`: roles as tasks of this test (each with its own Zenoh session), for tests that
+//!   need to reach inside: malformed bytes, invalid actions, an archiver that cannot write.
+//! - `checks`: the dataset assertions both share.
+
+// Tests unwrap by design.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod checks;
+mod inprocess;
+mod multiprocess;
