@@ -15,6 +15,8 @@
 //! # Ok(()) }
 //! ```
 //!
+//! An episode that can never be stored (malformed, NaN, same id with other content) is answered
+//! `Refused`: permanent, the worker stops retrying it.
 //! If the dataset cannot be written (disk full, permissions), the archiver answers `Failed`
 //! (the worker keeps the episode), stops, and returns the error: the process exits non-zero
 //! and says why. Every episode committed before that stays in the dataset.
@@ -132,8 +134,10 @@ pub async fn run(
         if let Err(problems) = check_structure(record) {
             report.refused += 1;
             tracing::warn!(episode = %episode_id, ?problems, "refusing a malformed episode");
-            let reason = format!("malformed episode: {}", problems.join("; "));
-            reply(request, Message::CommitReply(CommitReply::Failed { episode_id, reason })).await;
+            // Permanent: re-sending the same bytes cannot help, so the answer is a refusal
+            // (`Refused`), not a retryable `Failed`.
+            let reason = format!("malformed episode {episode_id}: {}", problems.join("; "));
+            reply(request, Message::Refused { reason }).await;
             continue;
         }
         let (tx, rx) = oneshot::channel();
@@ -157,13 +161,12 @@ pub async fn run(
                 };
                 reply(request, Message::CommitReply(answer)).await;
             }
-            Ok(Err(DatasetError::Conflict { .. })) => {
-                // Same id, different content: a worker bug or a forged episode; refuse it
-                // and keep running.
+            Ok(Err(e @ (DatasetError::Conflict { .. } | DatasetError::InvalidEpisode { .. }))) => {
+                // Same id with different content, or content the dataset cannot hold (NaN):
+                // permanent, so refused; the archiver keeps running.
                 report.refused += 1;
-                let reason = "an episode with this id and different content is already committed".to_string();
-                tracing::warn!(episode = %episode_id, "{reason}");
-                reply(request, Message::CommitReply(CommitReply::Failed { episode_id, reason })).await;
+                tracing::warn!(episode = %episode_id, error = %e, "refusing an episode");
+                reply(request, Message::Refused { reason: e.to_string() }).await;
             }
             Ok(Err(e)) => {
                 tracing::error!(episode = %episode_id, error = %e, "cannot write the dataset; stopping");

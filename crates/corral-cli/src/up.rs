@@ -190,8 +190,9 @@ pub fn bot_line(r: &BotReport) -> String {
         .count();
     let steps: u32 = r.episodes.iter().map(|e| e.steps).sum();
     let fmt = |d: Option<Duration>| d.map_or("-".into(), |d| format!("{:.0} µs", d.as_secs_f64() * 1e6));
+    let what = if r.lockstep { "round trip" } else { "action→next observation" };
     format!(
-        "{}: {} episodes ({ok} successful, {steps} steps) in {} session(s); action→observation p50 {} p99 {}; {}",
+        "{}: {} episodes ({ok} successful, {steps} steps) in {} session(s); {what} p50 {} p99 {}; {}",
         r.operator_id,
         r.episodes.len(),
         r.sessions.len(),

@@ -73,8 +73,12 @@ pub struct BotReport {
     pub sessions: Vec<String>,
     /// Episodes driven to their end.
     pub episodes: Vec<BotEpisode>,
-    /// Round trips: action published → observation reflecting it received, sorted.
+    /// Round trips: action published → observation reflecting it received, sorted. In lockstep
+    /// this is the teleop round trip itself; in real time it includes the wait for the
+    /// worker's next control tick.
     pub rtt: Vec<Duration>,
+    /// Whether the sessions ran in lockstep.
+    pub lockstep: bool,
     /// Why the bot stopped.
     pub stop_reason: String,
 }
@@ -122,6 +126,7 @@ async fn collect(bus: &Bus, config: &BotConfig, report: &mut BotReport) -> Resul
             return Ok(());
         };
         report.sessions.push(assignment.session_id.clone());
+        report.lockstep = assignment.lockstep;
         drive_session(bus, config, &assignment, &mut seq, report).await?;
     }
 }

@@ -73,6 +73,8 @@ pub struct WorkerReport {
     pub sessions: u32,
     /// Episodes the archiver confirmed.
     pub episodes_committed: u32,
+    /// Episodes the archiver refused for good (malformed; never expected).
+    pub episodes_refused: u32,
     /// Episodes still undelivered at shutdown.
     pub episodes_undelivered: u32,
 }
@@ -173,6 +175,7 @@ pub async fn run(
     match tokio::time::timeout(config.drain_timeout, uploader).await {
         Ok(Ok(stats)) => {
             report.episodes_committed = stats.committed;
+            report.episodes_refused = stats.refused;
             report.episodes_undelivered = stats.undelivered;
         }
         Ok(Err(e)) => tracing::warn!(error = %e, "uploader task failed"),

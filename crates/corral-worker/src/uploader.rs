@@ -12,6 +12,7 @@ use tokio::sync::mpsc;
 #[derive(Debug, Default)]
 pub(crate) struct UploadStats {
     pub committed: u32,
+    pub refused: u32,
     pub undelivered: u32,
 }
 
@@ -21,7 +22,7 @@ pub(crate) async fn run(
     commit_timeout: Duration,
 ) -> UploadStats {
     let mut stats = UploadStats::default();
-    while let Some(record) = queue.recv().await {
+    'episodes: while let Some(record) = queue.recv().await {
         let meta = record.meta.clone();
         let message = Message::EpisodeRecord(Box::new(record));
         let mut backoff = Duration::from_millis(100);
@@ -32,6 +33,13 @@ pub(crate) async fn run(
                 )) => break,
                 Ok(Message::CommitReply(CommitReply::Failed { reason, .. })) => {
                     tracing::warn!(episode = %meta.episode_id, reason = %reason, "archiver could not commit; will retry");
+                }
+                Ok(Message::Refused { reason }) => {
+                    // Permanent: the archiver will never store this episode.
+                    tracing::error!(episode = %meta.episode_id, reason = %reason, "archiver refused the episode; giving up on it");
+                    stats.refused += 1;
+                    report(&bus, EpisodeReport { meta, committed: false }).await;
+                    continue 'episodes;
                 }
                 Ok(other) => {
                     tracing::warn!(episode = %meta.episode_id, reply = other.kind(), "unexpected reply to commit; will retry");

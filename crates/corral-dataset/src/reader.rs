@@ -1,0 +1,310 @@
+//! [`DatasetReader`]: lists and rebuilds the episodes of a dataset directory or a single shard.
+
+use std::collections::{HashMap, HashSet};
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use corral_wire::record::{CameraImage, EpisodeMeta, Step};
+use corral_wire::worker_to_archiver::EpisodeRecord;
+use foxglove::Decode;
+use foxglove::messages::CompressedImage;
+
+use crate::DatasetError;
+use crate::hash::content_hash;
+use crate::info::{DatasetInfo, ShardInfo};
+use crate::layout::{
+    CAMERA_TOPIC_PREFIX, EncodingJson, IMAGE_FORMAT, MANIFEST_FILE, STEP_TOPIC, StepMessage,
+    camera_topic, png_to_raw_rgb8,
+};
+use crate::manifest::{Manifest, shard_files_in};
+use crate::shard::{self, ScannedShard};
+
+/// Reads a dataset: a directory with `manifest.json`, or one `.mcap` shard on its own.
+///
+/// Finished shards are read through their summary; an unfinished shard (its writer is still
+/// running, or died) is read linearly, and whatever follows its last complete episode record
+/// is ignored as a torn tail.
+#[derive(Debug)]
+pub struct DatasetReader {
+    path: PathBuf,
+    /// Dataset directory, when opened as one.
+    dir: Option<PathBuf>,
+    shards: Vec<ScannedShard>,
+    episodes: Vec<EpisodeMeta>,
+    /// Episode id → (index into `shards`, index into that shard's episodes).
+    index: HashMap<String, (usize, usize)>,
+}
+
+impl DatasetReader {
+    /// Opens a dataset directory or a single shard file.
+    ///
+    /// A directory must hold `manifest.json`; every shard it lists must exist and contain the
+    /// episodes it lists. Shard files the manifest does not list yet (a writer died between
+    /// creating a shard and its first manifest update) are read too.
+    pub fn open(path: &Path) -> Result<Self, DatasetError> {
+        let meta = fs::metadata(path).map_err(|e| DatasetError::io(path, e))?;
+        if meta.is_dir() {
+            Self::open_dir(path)
+        } else {
+            let scanned = shard::scan(path)?;
+            if scanned.torn_at_creation {
+                return Err(DatasetError::NotADataset {
+                    path: path.to_owned(),
+                    reason: "it ends before its `dataset` metadata record (a shard whose writer \
+                             died while creating it, or not a shard at all)"
+                        .into(),
+                });
+            }
+            Self::from_shards(path, None, vec![scanned])
+        }
+    }
+
+    fn open_dir(dir: &Path) -> Result<Self, DatasetError> {
+        let manifest_path = dir.join(MANIFEST_FILE);
+        let Some(manifest) = Manifest::load(dir)? else {
+            return Err(DatasetError::NotADataset {
+                path: dir.to_owned(),
+                reason: "the directory has no manifest.json".into(),
+            });
+        };
+        let mut shards = Vec::new();
+        for entry in &manifest.shards {
+            let path = dir.join(&entry.file);
+            if !path.exists() {
+                return Err(DatasetError::corrupt(
+                    &manifest_path,
+                    format!("it lists shard {} which does not exist", entry.file),
+                ));
+            }
+            let scanned = shard::scan(&path)?;
+            scanned.check_holds(entry)?;
+            shards.push(scanned);
+        }
+        let listed: HashSet<&str> = manifest.shards.iter().map(|s| s.file.as_str()).collect();
+        for (_, path) in shard_files_in(dir)? {
+            if path
+                .file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| listed.contains(n))
+            {
+                continue;
+            }
+            let scanned = shard::scan(&path)?;
+            if !scanned.torn_at_creation {
+                shards.push(scanned);
+            }
+        }
+        Self::from_shards(dir, Some(dir.to_owned()), shards)
+    }
+
+    fn from_shards(
+        path: &Path,
+        dir: Option<PathBuf>,
+        shards: Vec<ScannedShard>,
+    ) -> Result<Self, DatasetError> {
+        let mut episodes = Vec::new();
+        let mut index: HashMap<String, (usize, usize)> = HashMap::new();
+        for (s, shard) in shards.iter().enumerate() {
+            for (e, episode) in shard.episodes.iter().enumerate() {
+                let id = &episode.tags.meta.episode_id;
+                if let Some(&(s0, e0)) = index.get(id) {
+                    let first = &shards[s0].episodes[e0];
+                    if first.tags.content_hash != episode.tags.content_hash {
+                        return Err(DatasetError::corrupt(
+                            &shard.path,
+                            format!(
+                                "episode {id} is also in {} with different content",
+                                shards[s0].path.display()
+                            ),
+                        ));
+                    }
+                    // The same episode twice (a commit retried after a crash that a writer
+                    // could not see); the first copy wins.
+                    continue;
+                }
+                index.insert(id.clone(), (s, e));
+                episodes.push(episode.tags.meta.clone());
+            }
+        }
+        Ok(DatasetReader {
+            path: path.to_owned(),
+            dir,
+            shards,
+            episodes,
+            index,
+        })
+    }
+
+    /// Every episode, in the order it was committed, as its metadata record describes it.
+    pub fn episodes(&self) -> &[EpisodeMeta] {
+        &self.episodes
+    }
+
+    /// Rebuilds an episode exactly as it was committed, camera frames included, and checks it
+    /// against its stored content hash.
+    pub fn read_episode(&self, episode_id: &str) -> Result<EpisodeRecord, DatasetError> {
+        let Some(&(s, e)) = self.index.get(episode_id) else {
+            return Err(DatasetError::EpisodeNotFound {
+                episode_id: episode_id.to_owned(),
+                path: self.path.clone(),
+            });
+        };
+        let shard = &self.shards[s];
+        let scanned = &shard.episodes[e];
+        let messages = shard::read_messages(shard, scanned.data_start, scanned.data_end)?;
+        let steps = assemble_steps(&shard.path, episode_id, messages)?;
+        let record = EpisodeRecord {
+            meta: scanned.tags.meta.clone(),
+            steps,
+        };
+        let rebuilt = content_hash(&record);
+        if rebuilt != scanned.tags.content_hash {
+            return Err(DatasetError::HashMismatch {
+                episode_id: episode_id.to_owned(),
+                path: shard.path.clone(),
+                stored: scanned.tags.content_hash.clone(),
+                rebuilt,
+            });
+        }
+        Ok(record)
+    }
+
+    /// Counts for `corral dataset info`. Sizes are read from the file system now.
+    pub fn info(&self) -> Result<DatasetInfo, DatasetError> {
+        let mut shards = Vec::with_capacity(self.shards.len());
+        for shard in &self.shards {
+            let bytes = fs::metadata(&shard.path)
+                .map_err(|e| DatasetError::io(&shard.path, e))?
+                .len();
+            shards.push(ShardInfo {
+                path: shard.path.clone(),
+                finished: shard.finished,
+                episodes: shard.episodes.len() as u64,
+                steps: shard
+                    .episodes
+                    .iter()
+                    .map(|e| u64::from(e.tags.meta.length))
+                    .sum(),
+                bytes,
+                torn_tail_bytes: shard.torn_tail_bytes,
+            });
+        }
+        let mut bytes_on_disk: u64 = shards.iter().map(|s| s.bytes).sum();
+        if let Some(dir) = &self.dir {
+            let manifest = dir.join(MANIFEST_FILE);
+            bytes_on_disk += fs::metadata(&manifest)
+                .map_err(|e| DatasetError::io(&manifest, e))?
+                .len();
+        }
+        Ok(DatasetInfo::from_episodes(
+            self.path.clone(),
+            &self.episodes,
+            bytes_on_disk,
+            shards,
+        ))
+    }
+}
+
+/// Groups the messages of one episode (in file order) into steps: a step record, then its camera
+/// frames. Pose messages duplicate the step record's `state.ee_pose` and are skipped, as are
+/// topics this version does not know.
+fn assemble_steps(
+    path: &Path,
+    episode_id: &str,
+    messages: Vec<shard::RawMessage>,
+) -> Result<Vec<Step>, DatasetError> {
+    let corrupt =
+        |reason: String| DatasetError::corrupt(path, format!("episode {episode_id}: {reason}"));
+    let mut steps = Vec::new();
+    let mut current: Option<(StepMessage, Vec<CameraImage>)> = None;
+    let close = |current: Option<(StepMessage, Vec<CameraImage>)>,
+                 steps: &mut Vec<Step>|
+     -> Result<(), DatasetError> {
+        if let Some((message, images)) = current {
+            if images.len() != message.images.len() {
+                return Err(corrupt(format!(
+                    "step {} lists {} camera frames but {} follow it",
+                    message.index,
+                    message.images.len(),
+                    images.len()
+                )));
+            }
+            steps.push(message.into_step(images));
+        }
+        Ok(())
+    };
+    for m in messages {
+        if m.topic == STEP_TOPIC {
+            close(current.take(), &mut steps)?;
+            let message: StepMessage = serde_json::from_slice(&m.data).map_err(|e| {
+                corrupt(format!(
+                    "step record with sequence {} is not valid: {e}",
+                    m.header.sequence
+                ))
+            })?;
+            if message.episode_id != episode_id {
+                return Err(corrupt(format!(
+                    "a step record of episode {:?} is inside its data",
+                    message.episode_id
+                )));
+            }
+            if message.index != m.header.sequence || message.worker_wall_ns() != m.header.log_time {
+                return Err(corrupt(format!(
+                    "step record {} has sequence {} and log time {}",
+                    message.index, m.header.sequence, m.header.log_time
+                )));
+            }
+            current = Some((message, Vec::new()));
+        } else if m.topic.starts_with(CAMERA_TOPIC_PREFIX) {
+            let Some((message, images)) = current.as_mut() else {
+                return Err(corrupt(format!(
+                    "camera frame on {} before any step record",
+                    m.topic
+                )));
+            };
+            let Some(frame) = message.images.get(images.len()) else {
+                return Err(corrupt(format!(
+                    "step {} lists {} camera frames but more follow it",
+                    message.index,
+                    message.images.len()
+                )));
+            };
+            let image = CompressedImage::decode(m.data.as_slice()).map_err(|e| {
+                corrupt(format!("camera frame on {} does not decode: {e}", m.topic))
+            })?;
+            if image.frame_id != frame.camera
+                || m.topic != camera_topic(&frame.camera)
+                || image.format != IMAGE_FORMAT
+            {
+                return Err(corrupt(format!(
+                    "step {} expects a {} frame from camera {:?}, found {:?} format {:?} on {}",
+                    message.index,
+                    IMAGE_FORMAT,
+                    frame.camera,
+                    image.frame_id,
+                    image.format,
+                    m.topic
+                )));
+            }
+            let data = match frame.encoding {
+                EncodingJson::RawRgb8 => png_to_raw_rgb8(frame.width, frame.height, &image.data)
+                    .map_err(|r| {
+                        corrupt(format!(
+                            "step {} camera {:?}: {r}",
+                            message.index, frame.camera
+                        ))
+                    })?,
+                EncodingJson::PngRgb8 | EncodingJson::PngDepthMm16 => Vec::from(image.data),
+            };
+            images.push(CameraImage {
+                camera: frame.camera.clone(),
+                width: frame.width,
+                height: frame.height,
+                encoding: frame.encoding.into(),
+                data,
+            });
+        }
+    }
+    close(current.take(), &mut steps)?;
+    Ok(steps)
+}

@@ -1,0 +1,664 @@
+//! [`DatasetWriter`]: appends committed episodes to a dataset directory.
+
+use std::collections::{BTreeMap, HashMap, HashSet};
+use std::fmt;
+use std::fs::{self, File, OpenOptions};
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use corral_wire::worker_to_archiver::EpisodeRecord;
+use foxglove::Encode;
+use foxglove::messages::{CompressedImage, PoseInFrame, Quaternion, Vector3};
+use mcap::records::{MessageHeader, Metadata};
+use mcap::{Compression, WriteOptions};
+
+use crate::hash::content_hash;
+use crate::layout::{
+    DATASET_METADATA_NAME, EE_POSE_FRAME, EE_POSE_TOPIC, FORMAT_NAME, FORMAT_VERSION, IMAGE_FORMAT,
+    STEP_JSON_SCHEMA, STEP_SCHEMA_NAME, STEP_TOPIC, StepMessage, camera_topic,
+    episode_metadata_name, episode_tags, raw_rgb8_to_png, timestamp, validate,
+};
+use crate::manifest::{
+    Manifest, ManifestEpisode, ShardEntry, shard_file_name, shard_files_in, shard_index, sync_dir,
+};
+use crate::{DatasetError, shard};
+
+/// Tuning of a [`DatasetWriter`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct WriterOptions {
+    /// Roll over to a new shard once the current one is at least this large, bytes. Checked
+    /// before each commit, so a shard exceeds it by at most one episode. Default 1 GiB.
+    pub shard_max_bytes: u64,
+    /// Target uncompressed size of an MCAP chunk, bytes. A chunk also ends at every commit.
+    /// Default 4 MiB.
+    pub chunk_size: u64,
+}
+
+impl Default for WriterOptions {
+    fn default() -> Self {
+        WriterOptions {
+            shard_max_bytes: 1 << 30,
+            chunk_size: 4 << 20,
+        }
+    }
+}
+
+/// What [`DatasetWriter::commit`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CommitOutcome {
+    /// The episode is now durable in the dataset.
+    Written,
+    /// The episode was already committed with identical content; nothing was written.
+    AlreadyPresent,
+}
+
+/// Returned by [`DatasetWriter::finish`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DatasetSummary {
+    /// Dataset directory.
+    pub dir: PathBuf,
+    /// Episodes in the dataset, including those written by earlier writers.
+    pub episodes: u64,
+    /// Episodes this writer wrote.
+    pub episodes_written: u64,
+    /// Shard files in the dataset.
+    pub shards: usize,
+    /// Size of the shard files and the manifest, bytes.
+    pub bytes: u64,
+}
+
+/// Appends episodes to a dataset directory, one durable commit at a time.
+///
+/// One writer per directory at a time: two writers on the same directory overwrite each other's
+/// manifest. Dropping the writer without [`DatasetWriter::finish`] finishes the open shard on a
+/// best-effort basis and ignores errors; a crash leaves the open shard without its footer, and
+/// readers still read every committed episode from it.
+pub struct DatasetWriter {
+    dir: PathBuf,
+    options: WriterOptions,
+    manifest: Manifest,
+    /// Every committed episode: id → (content hash, index of its shard in the manifest).
+    known: HashMap<String, (String, usize)>,
+    open: Option<OpenShard>,
+    next_shard_index: u32,
+    /// The last manifest write failed; the next commit (or re-commit) retries it.
+    manifest_dirty: bool,
+    episodes_written: u64,
+    /// `finish` completed; nothing left for `Drop`.
+    done: bool,
+}
+
+impl fmt::Debug for DatasetWriter {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("DatasetWriter")
+            .field("dir", &self.dir)
+            .field("options", &self.options)
+            .field("episodes", &self.known.len())
+            .field("shards", &self.manifest.shards.len())
+            .field("open_shard", &self.open.as_ref().map(|o| &o.path))
+            .finish_non_exhaustive()
+    }
+}
+
+/// The shard being appended to.
+struct OpenShard {
+    /// Index of its entry in the manifest.
+    entry: usize,
+    path: PathBuf,
+    mcap: mcap::Writer<BufWriter<File>>,
+    /// A second handle on the same file, to fsync and measure it (the MCAP writer owns the
+    /// first).
+    sync: File,
+    /// Topic → channel id.
+    channels: HashMap<String, u16>,
+}
+
+#[derive(Clone, Copy)]
+enum ChannelKind {
+    Step,
+    Image,
+    Pose,
+}
+
+impl DatasetWriter {
+    /// Opens the dataset in `dir` for appending, creating it if `dir` does not exist or is empty.
+    ///
+    /// An existing dataset is continued in a new shard; existing shards are never modified. The
+    /// writer learns every committed episode id and content hash from the manifest, and scans
+    /// unfinished shards (and shard files the manifest does not list yet) so that an episode
+    /// made durable just before a crash is not written twice.
+    pub fn create_or_open(dir: &Path, options: WriterOptions) -> Result<Self, DatasetError> {
+        let now = corral_wire::unix_now_ns();
+        let manifest = match fs::metadata(dir) {
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                fs::create_dir_all(dir).map_err(|e| DatasetError::io(dir, e))?;
+                Manifest::new(now)
+            }
+            Err(e) => return Err(DatasetError::io(dir, e)),
+            Ok(m) if !m.is_dir() => {
+                return Err(DatasetError::NotADataset {
+                    path: dir.to_owned(),
+                    reason: "it is a file, not a directory".into(),
+                });
+            }
+            Ok(_) => match Manifest::load(dir)? {
+                Some(m) => m,
+                None => {
+                    let mut entries = fs::read_dir(dir).map_err(|e| DatasetError::io(dir, e))?;
+                    if entries.next().is_some() {
+                        return Err(DatasetError::NotADataset {
+                            path: dir.to_owned(),
+                            reason: "the directory has no manifest.json and is not empty".into(),
+                        });
+                    }
+                    Manifest::new(now)
+                }
+            },
+        };
+        let mut writer = DatasetWriter {
+            dir: dir.to_owned(),
+            options,
+            manifest,
+            known: HashMap::new(),
+            open: None,
+            next_shard_index: 0,
+            manifest_dirty: false,
+            episodes_written: 0,
+            done: false,
+        };
+        writer.reconcile()?;
+        writer.store_manifest()?;
+        Ok(writer)
+    }
+
+    /// Brings the manifest up to date with the shard files and fills `known`.
+    fn reconcile(&mut self) -> Result<(), DatasetError> {
+        let dir = self.dir.clone();
+        let manifest_path = dir.join(crate::layout::MANIFEST_FILE);
+        let listed: HashSet<String> = self
+            .manifest
+            .shards
+            .iter()
+            .map(|s| s.file.clone())
+            .collect();
+        for entry in &mut self.manifest.shards {
+            let path = dir.join(&entry.file);
+            if !path.exists() {
+                return Err(DatasetError::corrupt(
+                    &manifest_path,
+                    format!("it lists shard {} which does not exist", entry.file),
+                ));
+            }
+            if entry.finished {
+                continue;
+            }
+            let scanned = shard::scan(&path)?;
+            scanned.check_holds(entry)?;
+            *entry = entry_from_scan(entry.file.clone(), &scanned);
+        }
+        for (_, path) in shard_files_in(&dir)? {
+            let Some(name) = path.file_name().and_then(|n| n.to_str()).map(str::to_owned) else {
+                continue;
+            };
+            if listed.contains(&name) {
+                continue;
+            }
+            let scanned = shard::scan(&path)?;
+            self.manifest.shards.push(entry_from_scan(name, &scanned));
+        }
+        let mut max_index = None;
+        for (i, entry) in self.manifest.shards.iter().enumerate() {
+            if let Some(index) = shard_index(&entry.file) {
+                max_index = max_index.max(Some(index));
+            }
+            for e in &entry.episodes {
+                match self.known.get(&e.episode_id) {
+                    Some((hash, _)) if *hash != e.content_hash => {
+                        return Err(DatasetError::corrupt(
+                            &manifest_path,
+                            format!(
+                                "episode {} is in the dataset twice with different content",
+                                e.episode_id
+                            ),
+                        ));
+                    }
+                    Some(_) => {}
+                    None => {
+                        self.known
+                            .insert(e.episode_id.clone(), (e.content_hash.clone(), i));
+                    }
+                }
+            }
+        }
+        self.next_shard_index = max_index.map_or(0, |i: u32| i.saturating_add(1));
+        Ok(())
+    }
+
+    /// Whether `episode_id` is committed.
+    pub fn contains(&self, episode_id: &str) -> bool {
+        self.known.contains_key(episode_id)
+    }
+
+    /// The dataset directory.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// Writes one episode and makes it durable before returning: the episode's chunk is
+    /// finished, the shard fsynced, and the manifest replaced atomically and fsynced.
+    ///
+    /// Idempotent: the same episode id with the same [`crate::content_hash`] returns
+    /// [`CommitOutcome::AlreadyPresent`] and writes nothing; the same id with different content
+    /// is a [`DatasetError::Conflict`]. An episode the layout cannot hold (see
+    /// [`DatasetError::InvalidEpisode`]) is refused before anything is written. If writing fails
+    /// half-way, the shard is left as it is (its partial tail is ignored by readers) and the next
+    /// commit starts a new shard.
+    pub fn commit(&mut self, episode: &EpisodeRecord) -> Result<CommitOutcome, DatasetError> {
+        let id = episode.meta.episode_id.as_str();
+        let hash = content_hash(episode);
+        if let Some((existing, _)) = self.known.get(id) {
+            if *existing != hash {
+                return Err(DatasetError::Conflict {
+                    episode_id: id.to_owned(),
+                    existing: existing.clone(),
+                    new: hash,
+                });
+            }
+            if self.manifest_dirty {
+                self.store_manifest()?;
+            }
+            return Ok(CommitOutcome::AlreadyPresent);
+        }
+
+        // Everything that can fail for reasons of content happens before the first byte.
+        validate(episode)?;
+        let prepared = prepare(episode)?;
+
+        if self
+            .open
+            .as_ref()
+            .is_some_and(|o| self.current_bytes(o) >= self.options.shard_max_bytes)
+        {
+            self.finish_open_shard()?;
+        }
+        if self.open.is_none() {
+            self.open_new_shard()?;
+        }
+        let Some(open) = self.open.as_mut() else {
+            return Err(DatasetError::corrupt(&self.dir, "no open shard"));
+        };
+        let bytes = match write_episode(open, episode, &prepared, &hash) {
+            Ok(bytes) => bytes,
+            Err(e) => {
+                self.abandon_open_shard();
+                return Err(e);
+            }
+        };
+        let entry_index = open.entry;
+        // `open_new_shard` pushed this entry; it is always there.
+        if let Some(entry) = self.manifest.shards.get_mut(entry_index) {
+            entry.bytes = bytes;
+            entry.episode_count += 1;
+            entry.step_count += episode.steps.len() as u64;
+            entry.episodes.push(ManifestEpisode {
+                episode_id: id.to_owned(),
+                content_hash: hash.clone(),
+                length: episode.steps.len() as u64,
+            });
+        }
+        self.known.insert(id.to_owned(), (hash, entry_index));
+        self.episodes_written += 1;
+        self.store_manifest()?;
+        Ok(CommitOutcome::Written)
+    }
+
+    fn current_bytes(&self, open: &OpenShard) -> u64 {
+        self.manifest
+            .shards
+            .get(open.entry)
+            .map_or(0, |entry| entry.bytes)
+    }
+
+    /// Finishes the open shard (summary and footer), fsyncs it and writes the final manifest.
+    pub fn finish(mut self) -> Result<DatasetSummary, DatasetError> {
+        self.finish_open_shard()?;
+        if self.manifest_dirty {
+            self.store_manifest()?;
+        }
+        self.done = true;
+        let mut bytes = 0;
+        for entry in &self.manifest.shards {
+            let path = self.dir.join(&entry.file);
+            bytes += fs::metadata(&path)
+                .map_err(|e| DatasetError::io(&path, e))?
+                .len();
+        }
+        let manifest = self.dir.join(crate::layout::MANIFEST_FILE);
+        bytes += fs::metadata(&manifest)
+            .map_err(|e| DatasetError::io(&manifest, e))?
+            .len();
+        Ok(DatasetSummary {
+            dir: self.dir.clone(),
+            episodes: self.known.len() as u64,
+            episodes_written: self.episodes_written,
+            shards: self.manifest.shards.len(),
+            bytes,
+        })
+    }
+
+    fn store_manifest(&mut self) -> Result<(), DatasetError> {
+        self.manifest.updated_at_ns = corral_wire::unix_now_ns();
+        match self.manifest.store(&self.dir) {
+            Ok(()) => {
+                self.manifest_dirty = false;
+                Ok(())
+            }
+            Err(e) => {
+                self.manifest_dirty = true;
+                Err(e)
+            }
+        }
+    }
+
+    fn open_new_shard(&mut self) -> Result<(), DatasetError> {
+        let index = self.next_shard_index;
+        self.next_shard_index = index.saturating_add(1);
+        let name = shard_file_name(index);
+        let path = self.dir.join(&name);
+        let file = OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&path)
+            .map_err(|e| DatasetError::io(&path, e))?;
+        let sync = file.try_clone().map_err(|e| DatasetError::io(&path, e))?;
+        let mcap_err = |e| DatasetError::mcap(&path, e);
+        let mut mcap = WriteOptions::new()
+            .compression(Some(Compression::Zstd))
+            .chunk_size(Some(self.options.chunk_size))
+            .library(format!("corral-dataset/{}", env!("CARGO_PKG_VERSION")))
+            .create(BufWriter::new(file))
+            .map_err(mcap_err)?;
+        let created_at_ns = corral_wire::unix_now_ns();
+        let metadata = BTreeMap::from([
+            ("format".to_owned(), FORMAT_NAME.to_owned()),
+            ("format_version".to_owned(), FORMAT_VERSION.to_string()),
+            ("created_at_ns".to_owned(), created_at_ns.to_string()),
+            ("shard_index".to_owned(), index.to_string()),
+            (
+                "writer".to_owned(),
+                format!("corral-dataset {}", env!("CARGO_PKG_VERSION")),
+            ),
+        ]);
+        mcap.write_metadata(&Metadata {
+            name: DATASET_METADATA_NAME.to_owned(),
+            metadata,
+        })
+        .map_err(mcap_err)?;
+        mcap.flush().map_err(mcap_err)?;
+        sync.sync_all().map_err(|e| DatasetError::io(&path, e))?;
+        sync_dir(&self.dir)?;
+        let bytes = sync
+            .metadata()
+            .map_err(|e| DatasetError::io(&path, e))?
+            .len();
+        self.manifest.shards.push(ShardEntry {
+            file: name,
+            finished: false,
+            bytes,
+            episode_count: 0,
+            step_count: 0,
+            episodes: Vec::new(),
+        });
+        self.open = Some(OpenShard {
+            entry: self.manifest.shards.len() - 1,
+            path,
+            mcap,
+            sync,
+            channels: HashMap::new(),
+        });
+        // The manifest is written by the commit that follows; a shard not yet listed is found
+        // by the directory scan in `create_or_open` and by readers.
+        Ok(())
+    }
+
+    fn finish_open_shard(&mut self) -> Result<(), DatasetError> {
+        let Some(mut open) = self.open.take() else {
+            return Ok(());
+        };
+        let path = open.path.clone();
+        open.mcap
+            .finish()
+            .map_err(|e| DatasetError::mcap(&path, e))?;
+        let file = open
+            .mcap
+            .into_inner()
+            .into_inner()
+            .map_err(|e| DatasetError::io(&path, e.into_error()))?;
+        file.sync_all().map_err(|e| DatasetError::io(&path, e))?;
+        let bytes = file
+            .metadata()
+            .map_err(|e| DatasetError::io(&path, e))?
+            .len();
+        if let Some(entry) = self.manifest.shards.get_mut(open.entry) {
+            entry.finished = true;
+            entry.bytes = bytes;
+        }
+        self.store_manifest()
+    }
+
+    /// Gives up on the open shard after a failed write: it keeps what is on disk (a torn tail
+    /// after the last committed episode) and is never appended to again.
+    fn abandon_open_shard(&mut self) {
+        if let Some(open) = self.open.take() {
+            // `into_inner` skips the summary the MCAP writer would otherwise write on drop: the
+            // shard must stay unfinished so that readers treat its tail as torn.
+            drop(open.mcap.into_inner());
+        }
+    }
+}
+
+impl Drop for DatasetWriter {
+    fn drop(&mut self) {
+        if self.done {
+            return;
+        }
+        // Best effort, errors ignored: every committed episode is already durable, and an
+        // unfinished shard is still readable. Call `finish` to see errors.
+        let _ = self.finish_open_shard();
+        if self.manifest_dirty {
+            let _ = self.store_manifest();
+        }
+    }
+}
+
+fn entry_from_scan(file: String, scanned: &shard::ScannedShard) -> ShardEntry {
+    ShardEntry {
+        file,
+        finished: scanned.finished,
+        bytes: scanned.bytes,
+        episode_count: scanned.episodes.len() as u64,
+        step_count: scanned
+            .episodes
+            .iter()
+            .map(|e| u64::from(e.tags.meta.length))
+            .sum(),
+        episodes: scanned
+            .episodes
+            .iter()
+            .map(|e| ManifestEpisode {
+                episode_id: e.tags.meta.episode_id.clone(),
+                content_hash: e.tags.content_hash.clone(),
+                length: u64::from(e.tags.meta.length),
+            })
+            .collect(),
+    }
+}
+
+/// Encoded step records and transcoded raw frames, made before anything is written.
+struct Prepared {
+    step_json: Vec<Vec<u8>>,
+    /// Per step, per image: the PNG made from a raw frame (`None` for frames already PNG).
+    transcoded: Vec<Vec<Option<Vec<u8>>>>,
+}
+
+fn prepare(episode: &EpisodeRecord) -> Result<Prepared, DatasetError> {
+    let id = episode.meta.episode_id.as_str();
+    let mut step_json = Vec::with_capacity(episode.steps.len());
+    let mut transcoded = Vec::with_capacity(episode.steps.len());
+    for (i, step) in episode.steps.iter().enumerate() {
+        let message = StepMessage::from_step(step, &episode.meta.instruction);
+        step_json.push(serde_json::to_vec(&message).map_err(|e| {
+            DatasetError::invalid(id, format!("steps[{i}] cannot be encoded as JSON: {e}"))
+        })?);
+        let mut frames = Vec::with_capacity(step.images.len());
+        for (j, image) in step.images.iter().enumerate() {
+            frames.push(match image.encoding {
+                corral_wire::record::ImageEncoding::RawRgb8 => Some(
+                    raw_rgb8_to_png(image.width, image.height, &image.data).map_err(|r| {
+                        DatasetError::invalid(id, format!("steps[{i}].images[{j}]: {r}"))
+                    })?,
+                ),
+                _ => None,
+            });
+        }
+        transcoded.push(frames);
+    }
+    Ok(Prepared {
+        step_json,
+        transcoded,
+    })
+}
+
+/// Writes the episode's messages and metadata record, then flushes and fsyncs the shard.
+/// Returns the shard's size afterwards.
+fn write_episode(
+    open: &mut OpenShard,
+    episode: &EpisodeRecord,
+    prepared: &Prepared,
+    hash: &str,
+) -> Result<u64, DatasetError> {
+    let path = open.path.clone();
+    let mcap_err = |e| DatasetError::mcap(&path, e);
+    let id = episode.meta.episode_id.as_str();
+    let step_channel = open.channel(STEP_TOPIC, ChannelKind::Step)?;
+    for (i, step) in episode.steps.iter().enumerate() {
+        let wall = step.times.worker_wall_ns;
+        let header = |channel_id| MessageHeader {
+            channel_id,
+            sequence: step.index,
+            log_time: wall,
+            publish_time: wall,
+        };
+        let json = prepared.step_json.get(i).map_or(&[][..], Vec::as_slice);
+        open.mcap
+            .write_to_known_channel(&header(step_channel), json)
+            .map_err(mcap_err)?;
+        // Checked by `validate`; the fallback is unreachable.
+        let ts = timestamp(wall);
+        for (j, image) in step.images.iter().enumerate() {
+            let channel = open.channel(&camera_topic(&image.camera), ChannelKind::Image)?;
+            let data = match prepared.transcoded.get(i).and_then(|t| t.get(j)) {
+                Some(Some(png)) => png.as_slice(),
+                _ => image.data.as_slice(),
+            };
+            let message = CompressedImage {
+                timestamp: ts,
+                frame_id: image.camera.clone(),
+                data: foxglove::bytes::Bytes::copy_from_slice(data),
+                format: IMAGE_FORMAT.to_owned(),
+            };
+            let bytes = encode(&message, id)?;
+            open.mcap
+                .write_to_known_channel(&header(channel), &bytes)
+                .map_err(mcap_err)?;
+        }
+        if let Some(pose) = &step.state.ee_pose {
+            let channel = open.channel(EE_POSE_TOPIC, ChannelKind::Pose)?;
+            let [x, y, z] = pose.position;
+            let [qx, qy, qz, qw] = pose.orientation;
+            let message = PoseInFrame {
+                timestamp: ts,
+                frame_id: EE_POSE_FRAME.to_owned(),
+                pose: Some(foxglove::messages::Pose {
+                    position: Some(Vector3 { x, y, z }),
+                    orientation: Some(Quaternion {
+                        x: qx,
+                        y: qy,
+                        z: qz,
+                        w: qw,
+                    }),
+                }),
+            };
+            let bytes = encode(&message, id)?;
+            open.mcap
+                .write_to_known_channel(&header(channel), &bytes)
+                .map_err(mcap_err)?;
+        }
+    }
+    open.mcap
+        .write_metadata(&Metadata {
+            name: episode_metadata_name(id),
+            metadata: episode_tags(&episode.meta, hash),
+        })
+        .map_err(mcap_err)?;
+    open.mcap.flush().map_err(mcap_err)?;
+    open.sync
+        .sync_all()
+        .map_err(|e| DatasetError::io(&path, e))?;
+    Ok(open
+        .sync
+        .metadata()
+        .map_err(|e| DatasetError::io(&path, e))?
+        .len())
+}
+
+fn encode<M: Encode>(message: &M, episode_id: &str) -> Result<Vec<u8>, DatasetError> {
+    let mut buf = Vec::with_capacity(message.encoded_len().unwrap_or(0));
+    message
+        .encode(&mut buf)
+        .map_err(|e| DatasetError::invalid(episode_id, format!("protobuf encoding failed: {e}")))?;
+    Ok(buf)
+}
+
+impl OpenShard {
+    /// The channel of `topic`, adding its schema and channel records on first use.
+    fn channel(&mut self, topic: &str, kind: ChannelKind) -> Result<u16, DatasetError> {
+        if let Some(id) = self.channels.get(topic) {
+            return Ok(*id);
+        }
+        let (name, encoding, data, message_encoding) = match kind {
+            ChannelKind::Step => (
+                STEP_SCHEMA_NAME.to_owned(),
+                "jsonschema".to_owned(),
+                STEP_JSON_SCHEMA.as_bytes().to_vec(),
+                "json".to_owned(),
+            ),
+            ChannelKind::Image => foxglove_schema::<CompressedImage>(&self.path)?,
+            ChannelKind::Pose => foxglove_schema::<PoseInFrame>(&self.path)?,
+        };
+        let path = &self.path;
+        let schema = self
+            .mcap
+            .add_schema(&name, &encoding, &data)
+            .map_err(|e| DatasetError::mcap(path, e))?;
+        let id = self
+            .mcap
+            .add_channel(schema, topic, &message_encoding, &BTreeMap::new())
+            .map_err(|e| DatasetError::mcap(path, e))?;
+        self.channels.insert(topic.to_owned(), id);
+        Ok(id)
+    }
+}
+
+fn foxglove_schema<M: Encode>(
+    path: &Path,
+) -> Result<(String, String, Vec<u8>, String), DatasetError> {
+    let schema = M::get_schema()
+        .ok_or_else(|| DatasetError::corrupt(path, "foxglove message without a schema"))?;
+    Ok((
+        schema.name,
+        schema.encoding,
+        schema.data.into_owned(),
+        M::get_message_encoding(),
+    ))
+}
