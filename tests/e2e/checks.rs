@@ -26,17 +26,41 @@ pub fn check_dataset(dir: &Path, expect: &Expect<'_>) {
     let reader = DatasetReader::open(dir).unwrap();
     let mut per_operator: BTreeMap<String, usize> = BTreeMap::new();
     let want_total: usize = expect.operators.iter().map(|o| o.2).sum();
-    assert_eq!(reader.episodes().len(), want_total, "episodes in the dataset");
+    assert_eq!(
+        reader.episodes().len(),
+        want_total,
+        "episodes in the dataset"
+    );
     for meta in reader.episodes() {
         let (_, proficiency, _) = expect
             .operators
             .iter()
             .find(|o| o.0 == meta.operator_id)
-            .unwrap_or_else(|| panic!("episode {} has unknown operator {}", meta.episode_id, meta.operator_id));
-        assert_eq!(&meta.proficiency, proficiency, "proficiency of {}", meta.episode_id);
-        assert!(expect.workers.contains(&meta.worker_id.as_str()), "worker {}", meta.worker_id);
-        assert!(!meta.instruction.is_empty(), "instruction of {}", meta.episode_id);
-        assert!(meta.episode_id.starts_with(&meta.session_id), "episode id carries the session");
+            .unwrap_or_else(|| {
+                panic!(
+                    "episode {} has unknown operator {}",
+                    meta.episode_id, meta.operator_id
+                )
+            });
+        assert_eq!(
+            &meta.proficiency, proficiency,
+            "proficiency of {}",
+            meta.episode_id
+        );
+        assert!(
+            expect.workers.contains(&meta.worker_id.as_str()),
+            "worker {}",
+            meta.worker_id
+        );
+        assert!(
+            !meta.instruction.is_empty(),
+            "instruction of {}",
+            meta.episode_id
+        );
+        assert!(
+            meta.episode_id.starts_with(&meta.session_id),
+            "episode id carries the session"
+        );
         assert_eq!(meta.software_version, corral_wire::SOFTWARE_VERSION);
         *per_operator.entry(meta.operator_id.clone()).or_default() += 1;
 
@@ -50,7 +74,10 @@ pub fn check_dataset(dir: &Path, expect: &Expect<'_>) {
         match meta.outcome {
             EpisodeOutcome::Truncated => assert_eq!(n, spec.max_steps as usize),
             EpisodeOutcome::Success if meta.task_id == "cartpole-balance" => {
-                assert_eq!(n, spec.max_steps as usize, "cart-pole succeeds by surviving every step")
+                assert_eq!(
+                    n, spec.max_steps as usize,
+                    "cart-pole succeeds by surviving every step"
+                )
             }
             EpisodeOutcome::Success | EpisodeOutcome::Failure => {
                 assert!(n > 0 && n <= spec.max_steps as usize)
@@ -67,19 +94,36 @@ pub fn check_dataset(dir: &Path, expect: &Expect<'_>) {
             assert_eq!(step.episode_id, meta.episode_id);
             assert_eq!(step.task_id, meta.task_id);
             let want_t = (i + 1) as f64 * dt;
-            assert!((step.times.sim_time_s - want_t).abs() < 1e-6, "sim time of step {i}: {} vs {want_t}", step.times.sim_time_s);
-            assert!(step.times.worker_wall_ns >= last_wall, "wall time goes back at step {i}");
+            assert!(
+                (step.times.sim_time_s - want_t).abs() < 1e-6,
+                "sim time of step {i}: {} vs {want_t}",
+                step.times.sim_time_s
+            );
+            assert!(
+                step.times.worker_wall_ns >= last_wall,
+                "wall time goes back at step {i}"
+            );
             last_wall = step.times.worker_wall_ns;
             assert_eq!(step.state.joint_positions.len(), spec.joint_names.len());
             assert_eq!(step.state.joint_velocities.len(), spec.joint_names.len());
-            assert_eq!(step.images.len(), spec.cameras.len(), "camera frames at step {i}");
-            assert!(step.images.iter().all(|im| im.data.starts_with(b"\x89PNG")), "PNG frames");
+            assert_eq!(
+                step.images.len(),
+                spec.cameras.len(),
+                "camera frames at step {i}"
+            );
+            assert!(
+                step.images.iter().all(|im| im.data.starts_with(b"\x89PNG")),
+                "PNG frames"
+            );
             if step.action_commanded.is_some() {
                 seen_action = true;
                 let sent = step.times.operator_sent_ns.unwrap();
                 let received = step.times.worker_received_ns.unwrap();
                 assert!(received >= sent, "received before sent at step {i}");
-                assert!(step.times.worker_wall_ns >= received, "applied before received at step {i}");
+                assert!(
+                    step.times.worker_wall_ns >= received,
+                    "applied before received at step {i}"
+                );
             } else {
                 assert!(!seen_action, "an action disappeared at step {i}");
             }
@@ -87,6 +131,10 @@ pub fn check_dataset(dir: &Path, expect: &Expect<'_>) {
         assert!(seen_action, "episode {} was never driven", meta.episode_id);
     }
     for (op, _, n) in expect.operators {
-        assert_eq!(per_operator.get(*op).copied().unwrap_or(0), *n, "episodes of {op}");
+        assert_eq!(
+            per_operator.get(*op).copied().unwrap_or(0),
+            *n,
+            "episodes of {op}"
+        );
     }
 }

@@ -2,15 +2,15 @@
 //! multi-process test cannot reach — malformed bytes on the bus, invalid and stale actions,
 //! refused joins.
 
-use corral_bus::{keys, Bus, Qos};
-use corral_teleop::{run_bot, BotConfig};
-use corral_test_support::{within, LocalStack, StackOptions};
+use corral_bus::{Bus, Qos, keys};
+use corral_teleop::{BotConfig, run_bot};
+use corral_test_support::{LocalStack, StackOptions, within};
+use corral_wire::Message;
 use corral_wire::teleop_to_coordinator::{Join, JoinReply};
 use corral_wire::teleop_to_worker::{Action, ActionPayload, ControlCommand, SessionControl};
 use corral_wire::worker_to_teleop::SessionEventKind;
-use corral_wire::Message;
 
-use crate::checks::{check_dataset, Expect};
+use crate::checks::{Expect, check_dataset};
 
 fn join(op: &str, token: &str) -> Message {
     Message::Join(Join {
@@ -34,21 +34,60 @@ async fn malformed_bytes_everywhere_are_dropped_and_collection_goes_on() {
             p.put_bytes(j.to_vec()).await.unwrap();
         }
     }
-    for key in [keys::COORDINATOR_JOIN, keys::COORDINATOR_WORKER, keys::COORDINATOR_EPISODE, keys::ARCHIVER_COMMIT] {
+    for key in [
+        keys::COORDINATOR_JOIN,
+        keys::COORDINATOR_WORKER,
+        keys::COORDINATOR_EPISODE,
+        keys::ARCHIVER_COMMIT,
+    ] {
         // A malformed query gets an error reply (never a crash); a valid-but-wrong message gets
         // a refusal.
         for j in junk {
-            let r = client.query_bytes(key, j.to_vec(), std::time::Duration::from_secs(5)).await;
-            assert!(matches!(r, Err(corral_bus::BusError::BadReply { .. })), "{key}: {r:?}");
+            let r = client
+                .query_bytes(key, j.to_vec(), std::time::Duration::from_secs(5))
+                .await;
+            assert!(
+                matches!(r, Err(corral_bus::BusError::BadReply { .. })),
+                "{key}: {r:?}"
+            );
         }
-        let wrong = client.query(key, &Message::Ack, std::time::Duration::from_secs(5)).await.unwrap();
-        assert!(matches!(wrong, Message::Refused { .. } | Message::JoinReply(JoinReply::Refused { .. })), "{key}: {wrong:?}");
+        let wrong = client
+            .query(key, &Message::Ack, std::time::Duration::from_secs(5))
+            .await
+            .unwrap();
+        assert!(
+            matches!(
+                wrong,
+                Message::Refused { .. } | Message::JoinReply(JoinReply::Refused { .. })
+            ),
+            "{key}: {wrong:?}"
+        );
     }
     // Unknown operator and bad token are refused.
-    let r = client.query(keys::COORDINATOR_JOIN, &join("mallory", "x"), std::time::Duration::from_secs(5)).await.unwrap();
-    assert!(matches!(r, Message::JoinReply(JoinReply::Refused { .. })), "{r:?}");
-    let r = client.query(keys::COORDINATOR_JOIN, &join("alice", "wrong"), std::time::Duration::from_secs(5)).await.unwrap();
-    assert!(matches!(r, Message::JoinReply(JoinReply::Refused { ref reason }) if reason.contains("token")), "{r:?}");
+    let r = client
+        .query(
+            keys::COORDINATOR_JOIN,
+            &join("mallory", "x"),
+            std::time::Duration::from_secs(5),
+        )
+        .await
+        .unwrap();
+    assert!(
+        matches!(r, Message::JoinReply(JoinReply::Refused { .. })),
+        "{r:?}"
+    );
+    let r = client
+        .query(
+            keys::COORDINATOR_JOIN,
+            &join("alice", "wrong"),
+            std::time::Duration::from_secs(5),
+        )
+        .await
+        .unwrap();
+    assert!(
+        matches!(r, Message::JoinReply(JoinReply::Refused { ref reason }) if reason.contains("token")),
+        "{r:?}"
+    );
 
     // The system still collects.
     let mut a = BotConfig::new("alice", "alice-token", stack.client());
@@ -56,7 +95,10 @@ async fn malformed_bytes_everywhere_are_dropped_and_collection_goes_on() {
     let mut b = BotConfig::new("bob", "bob-token", stack.client());
     b.episodes = Some(2);
     let (ra, rb) = within(120, "two bots", async {
-        tokio::join!(run_bot(a, std::future::pending()), run_bot(b, std::future::pending()))
+        tokio::join!(
+            run_bot(a, std::future::pending()),
+            run_bot(b, std::future::pending())
+        )
     })
     .await;
     assert_eq!(ra.unwrap().episodes.len(), 2);
@@ -65,7 +107,13 @@ async fn malformed_bytes_everywhere_are_dropped_and_collection_goes_on() {
     let report = within(30, "stack stop", stack.stop()).await;
     assert_eq!(report.archiver.committed, 4);
     assert_eq!(report.progress.per_operator.get("alice"), Some(&2));
-    check_dataset(tmp.path(), &Expect { operators: &[("alice", "better", 2), ("bob", "okay", 2)], workers: &["w1"] });
+    check_dataset(
+        tmp.path(),
+        &Expect {
+            operators: &[("alice", "better", 2), ("bob", "okay", 2)],
+            workers: &["w1"],
+        },
+    );
     client.close().await;
 }
 
@@ -80,25 +128,51 @@ async fn invalid_and_stale_actions_never_reach_physics() {
     let stack = LocalStack::start(opts).await;
     let bus = Bus::open(&stack.client()).await.unwrap();
     let t = std::time::Duration::from_secs(5);
-    let Message::JoinReply(JoinReply::Assigned(a)) = bus.query(keys::COORDINATOR_JOIN, &join("alice", "alice-token"), t).await.unwrap() else {
+    let Message::JoinReply(JoinReply::Assigned(a)) = bus
+        .query(keys::COORDINATOR_JOIN, &join("alice", "alice-token"), t)
+        .await
+        .unwrap()
+    else {
         panic!("not assigned");
     };
     let sid = a.session_id.clone();
-    let mut obs = bus.subscribe_latest(&keys::session_obs(&sid)).await.unwrap();
-    let mut events = bus.subscribe_queue(&keys::session_event(&sid), 64).await.unwrap();
-    let actions = bus.publisher(&keys::session_action(&sid), Qos::Teleop).await.unwrap();
-    let control = Message::SessionControl(SessionControl { session_id: sid.clone(), operator_id: "alice".into(), command: ControlCommand::StartEpisode });
-    assert_eq!(bus.query(&keys::session_control(&sid), &control, t).await.unwrap(), Message::Ack);
+    let mut obs = bus
+        .subscribe_latest(&keys::session_obs(&sid))
+        .await
+        .unwrap();
+    let mut events = bus
+        .subscribe_queue(&keys::session_event(&sid), 64)
+        .await
+        .unwrap();
+    let actions = bus
+        .publisher(&keys::session_action(&sid), Qos::Teleop)
+        .await
+        .unwrap();
+    let control = Message::SessionControl(SessionControl {
+        session_id: sid.clone(),
+        operator_id: "alice".into(),
+        command: ControlCommand::StartEpisode,
+    });
+    assert_eq!(
+        bus.query(&keys::session_control(&sid), &control, t)
+            .await
+            .unwrap(),
+        Message::Ack
+    );
     let episode_id = loop {
         let ev = within(10, "episode start", events.recv()).await.unwrap();
-        if let Message::SessionEvent(e) = ev.message {
-            if let SessionEventKind::EpisodeStarted { episode_id, .. } = e.kind {
-                break episode_id;
-            }
+        if let Message::SessionEvent(e) = ev.message
+            && let SessionEventKind::EpisodeStarted { episode_id, .. } = e.kind
+        {
+            break episode_id;
         }
     };
-    let first = within(10, "first observation", obs.changed()).await.unwrap();
-    let Message::Observation(first) = first.message else { panic!() };
+    let first = within(10, "first observation", obs.changed())
+        .await
+        .unwrap();
+    let Message::Observation(first) = first.message else {
+        panic!()
+    };
     assert_eq!(first.step, 0);
     let send = |seq: u64, episode: &str, payload: ActionPayload| {
         Message::Action(Action {
@@ -111,11 +185,24 @@ async fn invalid_and_stale_actions_never_reach_physics() {
         })
     };
     // One good action: step 1.
-    actions.put(&send(10, &episode_id, ActionPayload::JointEfforts(vec![0.5]))).await.unwrap();
+    actions
+        .put(&send(
+            10,
+            &episode_id,
+            ActionPayload::JointEfforts(vec![0.5]),
+        ))
+        .await
+        .unwrap();
     let o = loop {
-        let r = within(10, "observation of step 1", obs.changed()).await.unwrap();
-        let Message::Observation(o) = r.message else { panic!() };
-        if o.step == 1 { break o; }
+        let r = within(10, "observation of step 1", obs.changed())
+            .await
+            .unwrap();
+        let Message::Observation(o) = r.message else {
+            panic!()
+        };
+        if o.step == 1 {
+            break o;
+        }
     };
     assert_eq!(o.last_action_seq, Some(10));
     // Bad ones, each given time to arrive.
@@ -125,7 +212,11 @@ async fn invalid_and_stale_actions_never_reach_physics() {
         send(13, &episode_id, ActionPayload::JointEfforts(vec![0.1, 0.1])),
         send(14, &episode_id, ActionPayload::Discrete(1)),
         send(9, &episode_id, ActionPayload::JointEfforts(vec![0.1])), // stale
-        send(15, "some-other-episode", ActionPayload::JointEfforts(vec![0.1])),
+        send(
+            15,
+            "some-other-episode",
+            ActionPayload::JointEfforts(vec![0.1]),
+        ),
     ];
     for m in &bad {
         actions.put(m).await.unwrap();
@@ -134,21 +225,48 @@ async fn invalid_and_stale_actions_never_reach_physics() {
     // Republished observations (the worker's lockstep resend) may arrive, but never a step 2.
     let deadline = tokio::time::Instant::now() + std::time::Duration::from_millis(800);
     while let Ok(Some(r)) = tokio::time::timeout_at(deadline, obs.changed()).await {
-        let Message::Observation(o) = r.message else { panic!() };
+        let Message::Observation(o) = r.message else {
+            panic!()
+        };
         assert_eq!(o.step, 1, "a rejected action advanced the episode");
         assert_eq!(o.last_action_seq, Some(10));
     }
     // A good action still works afterwards.
-    actions.put(&send(16, &episode_id, ActionPayload::JointEfforts(vec![-0.5]))).await.unwrap();
+    actions
+        .put(&send(
+            16,
+            &episode_id,
+            ActionPayload::JointEfforts(vec![-0.5]),
+        ))
+        .await
+        .unwrap();
     let o = loop {
-        let r = within(10, "observation of step 2", obs.changed()).await.unwrap();
-        let Message::Observation(o) = r.message else { panic!() };
-        if o.step == 2 { break o; }
+        let r = within(10, "observation of step 2", obs.changed())
+            .await
+            .unwrap();
+        let Message::Observation(o) = r.message else {
+            panic!()
+        };
+        if o.step == 2 {
+            break o;
+        }
     };
     assert_eq!(o.last_action_seq, Some(16));
-    let discard = Message::SessionControl(SessionControl { session_id: sid.clone(), operator_id: "alice".into(), command: ControlCommand::Discard });
-    assert_eq!(bus.query(&keys::session_control(&sid), &discard, t).await.unwrap(), Message::Ack);
+    let discard = Message::SessionControl(SessionControl {
+        session_id: sid.clone(),
+        operator_id: "alice".into(),
+        command: ControlCommand::Discard,
+    });
+    assert_eq!(
+        bus.query(&keys::session_control(&sid), &discard, t)
+            .await
+            .unwrap(),
+        Message::Ack
+    );
     bus.close().await;
     let report = within(30, "stack stop", stack.stop()).await;
-    assert_eq!(report.archiver.committed, 0, "a discarded take is not archived");
+    assert_eq!(
+        report.archiver.committed, 0,
+        "a discarded take is not archived"
+    );
 }

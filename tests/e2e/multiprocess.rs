@@ -8,7 +8,7 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use crate::checks::{check_dataset, Expect};
+use crate::checks::{Expect, check_dataset};
 
 const BIN: &str = env!("CARGO_BIN_EXE_corral");
 
@@ -33,7 +33,10 @@ impl Proc {
 
     /// SIGTERM, then wait for a clean exit.
     fn stop(mut self, within: Duration) -> std::process::ExitStatus {
-        let status = Command::new("kill").args(["-TERM", &self.child.id().to_string()]).status().unwrap();
+        let status = Command::new("kill")
+            .args(["-TERM", &self.child.id().to_string()])
+            .status()
+            .unwrap();
         assert!(status.success());
         self.wait(within)
     }
@@ -44,7 +47,11 @@ impl Proc {
             if let Some(status) = self.child.try_wait().unwrap() {
                 return status;
             }
-            assert!(Instant::now() < deadline, "{} did not exit within {within:?}", self.name);
+            assert!(
+                Instant::now() < deadline,
+                "{} did not exit within {within:?}",
+                self.name
+            );
             std::thread::sleep(Duration::from_millis(50));
         }
     }
@@ -108,17 +115,49 @@ control_rate_hz = 50.0
     let data_s = data.to_str().unwrap();
 
     let router = Proc::start("router", &["router", "--listen", &endpoint], logs);
-    let archiver = Proc::start("archiver", &["--config", cfg, "archiver", "--out", data_s], logs);
+    let archiver = Proc::start(
+        "archiver",
+        &["--config", cfg, "archiver", "--out", data_s],
+        logs,
+    );
     let coordinator = Proc::start("coordinator", &["--config", cfg, "coordinator"], logs);
-    let worker = Proc::start("worker", &["--config", cfg, "worker", "--id", "w1", "--capacity", "2"], logs);
+    let worker = Proc::start(
+        "worker",
+        &["--config", cfg, "worker", "--id", "w1", "--capacity", "2"],
+        logs,
+    );
     let mut alice = Proc::start(
         "alice",
-        &["--config", cfg, "teleop", "--bot", "--operator", "alice", "--token", "alice-secret", "--episodes", "2"],
+        &[
+            "--config",
+            cfg,
+            "teleop",
+            "--bot",
+            "--operator",
+            "alice",
+            "--token",
+            "alice-secret",
+            "--episodes",
+            "2",
+        ],
         logs,
     );
     let mut bob = Proc::start(
         "bob",
-        &["--config", cfg, "teleop", "--bot", "--operator", "bob", "--token", "bob-secret", "--episodes", "2", "--skill", "0.8"],
+        &[
+            "--config",
+            cfg,
+            "teleop",
+            "--bot",
+            "--operator",
+            "bob",
+            "--token",
+            "bob-secret",
+            "--episodes",
+            "2",
+            "--skill",
+            "0.8",
+        ],
         logs,
     );
     for (bot, name) in [(&mut alice, "alice"), (&mut bob, "bob")] {
@@ -129,26 +168,49 @@ control_rate_hz = 50.0
     // Wait until the archiver logged all four commits, then stop everything cleanly.
     let deadline = Instant::now() + Duration::from_secs(30);
     while log_of(logs, "archiver").matches("committed").count() < 4 {
-        assert!(Instant::now() < deadline, "archiver log:\n{}", log_of(logs, "archiver"));
+        assert!(
+            Instant::now() < deadline,
+            "archiver log:\n{}",
+            log_of(logs, "archiver")
+        );
         std::thread::sleep(Duration::from_millis(100));
     }
     for p in [coordinator, worker] {
         let name = p.name;
-        assert!(p.stop(Duration::from_secs(20)).success(), "{name}:\n{}", log_of(logs, name));
+        assert!(
+            p.stop(Duration::from_secs(20)).success(),
+            "{name}:\n{}",
+            log_of(logs, name)
+        );
     }
-    assert!(archiver.stop(Duration::from_secs(20)).success(), "{}", log_of(logs, "archiver"));
+    assert!(
+        archiver.stop(Duration::from_secs(20)).success(),
+        "{}",
+        log_of(logs, "archiver")
+    );
     router.stop(Duration::from_secs(10));
 
     check_dataset(
         &data,
-        &Expect { operators: &[("alice", "better", 2), ("bob", "okay", 2)], workers: &["w1"] },
+        &Expect {
+            operators: &[("alice", "better", 2), ("bob", "okay", 2)],
+            workers: &["w1"],
+        },
     );
     // `corral dataset info` reads the same dataset.
-    let out = Command::new(BIN).args(["dataset", "info", data_s]).stderr(Stdio::inherit()).output().unwrap();
+    let out = Command::new(BIN)
+        .args(["dataset", "info", data_s])
+        .stderr(Stdio::inherit())
+        .output()
+        .unwrap();
     assert!(out.status.success());
     let text = String::from_utf8(out.stdout).unwrap();
     assert!(text.contains("alice") && text.contains("bob"), "{text}");
-    assert!(text.lines().any(|l| l.starts_with("episodes") && l.trim_end().ends_with('4')), "{text}");
+    assert!(
+        text.lines()
+            .any(|l| l.starts_with("episodes") && l.trim_end().ends_with('4')),
+        "{text}"
+    );
 }
 
 #[test]
@@ -158,7 +220,13 @@ fn an_archiver_that_cannot_write_says_why_and_exits_non_zero() {
     let blocker = tmp.path().join("not-a-dir");
     std::fs::write(&blocker, b"x").unwrap();
     let out = Command::new(BIN)
-        .args(["archiver", "--out", blocker.join("data").to_str().unwrap(), "--connect", "tcp/127.0.0.1:9"])
+        .args([
+            "archiver",
+            "--out",
+            blocker.join("data").to_str().unwrap(),
+            "--connect",
+            "tcp/127.0.0.1:9",
+        ])
         .output()
         .unwrap();
     assert!(!out.status.success());
@@ -171,12 +239,28 @@ fn corral_up_collects_tagged_episodes_on_its_embedded_default() {
     let tmp = tempfile::tempdir().unwrap();
     let data = tmp.path().join("data");
     let out = Command::new(BIN)
-        .args(["up", "--operators", "2", "--episodes", "2", "--lockstep", "--out", data.to_str().unwrap()])
+        .args([
+            "up",
+            "--operators",
+            "2",
+            "--episodes",
+            "2",
+            "--lockstep",
+            "--out",
+            data.to_str().unwrap(),
+        ])
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "stdout:\n{stdout}\nstderr:\n{}", String::from_utf8_lossy(&out.stderr));
-    assert!(stdout.contains("op1: 2 episodes") && stdout.contains("op2: 2 episodes"), "{stdout}");
+    assert!(
+        out.status.success(),
+        "stdout:\n{stdout}\nstderr:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("op1: 2 episodes") && stdout.contains("op2: 2 episodes"),
+        "{stdout}"
+    );
     check_dataset(
         &data,
         &Expect {

@@ -15,7 +15,11 @@ pub fn check_structure(record: &EpisodeRecord) -> Result<(), Vec<String>> {
         problems.push("operator, task and embodiment tags are required".into());
     }
     if m.length as usize != record.steps.len() {
-        problems.push(format!("meta says {} steps, {} present", m.length, record.steps.len()));
+        problems.push(format!(
+            "meta says {} steps, {} present",
+            m.length,
+            record.steps.len()
+        ));
     }
     let mut last_wall = 0u64;
     let mut last_sim = f64::NEG_INFINITY;
@@ -28,12 +32,18 @@ pub fn check_structure(record: &EpisodeRecord) -> Result<(), Vec<String>> {
             problems.push(format!("step {i} belongs to episode `{}`", s.episode_id));
             break;
         }
-        if s.times.worker_wall_ns < last_wall || s.times.sim_time_s.partial_cmp(&last_sim) != Some(std::cmp::Ordering::Greater) {
+        if s.times.worker_wall_ns < last_wall
+            || s.times.sim_time_s.partial_cmp(&last_sim) != Some(std::cmp::Ordering::Greater)
+        {
             problems.push(format!("step {i}: timestamps do not increase"));
             break;
         }
         last_wall = s.times.worker_wall_ns;
         last_sim = s.times.sim_time_s;
     }
-    if problems.is_empty() { Ok(()) } else { Err(problems) }
+    if problems.is_empty() {
+        Ok(())
+    } else {
+        Err(problems)
+    }
 }

@@ -27,10 +27,10 @@ use std::future::Future;
 use std::path::PathBuf;
 use std::sync::mpsc as std_mpsc;
 
-use corral_bus::{keys, Bus, BusConfig};
+use corral_bus::{Bus, BusConfig, keys};
 use corral_dataset::{CommitOutcome, DatasetError, DatasetSummary, DatasetWriter, WriterOptions};
-use corral_wire::worker_to_archiver::{CommitReply, EpisodeRecord};
 use corral_wire::Message;
+use corral_wire::worker_to_archiver::{CommitReply, EpisodeRecord};
 use thiserror::Error;
 use tokio::sync::oneshot;
 
@@ -92,7 +92,10 @@ pub struct ArchiverReport {
 }
 
 enum Job {
-    Commit(Box<EpisodeRecord>, oneshot::Sender<Result<CommitOutcome, DatasetError>>),
+    Commit(
+        Box<EpisodeRecord>,
+        oneshot::Sender<Result<CommitOutcome, DatasetError>>,
+    ),
     Finish(oneshot::Sender<Result<DatasetSummary, DatasetError>>),
 }
 
@@ -102,9 +105,13 @@ pub async fn run(
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<ArchiverReport, ArchiverError> {
     let dir = config.out_dir.clone();
-    let dataset_err = |source| ArchiverError::Dataset { dir: dir.clone(), source };
+    let dataset_err = |source| ArchiverError::Dataset {
+        dir: dir.clone(),
+        source,
+    };
     // Open the dataset before joining the bus: an archiver that cannot write says so at once.
-    let writer = DatasetWriter::create_or_open(&config.out_dir, config.writer.clone()).map_err(dataset_err)?;
+    let writer = DatasetWriter::create_or_open(&config.out_dir, config.writer.clone())
+        .map_err(dataset_err)?;
     // File I/O and fsync block: the writer lives on its own thread, fed by a bounded queue
     // (4 jobs; senders wait when it is full, so workers see backpressure, never loss).
     let (jobs_tx, jobs_rx) = std_mpsc::sync_channel::<Job>(4);
@@ -141,7 +148,9 @@ pub async fn run(
             continue;
         }
         let (tx, rx) = oneshot::channel();
-        let Message::EpisodeRecord(record) = request.message.clone() else { continue };
+        let Message::EpisodeRecord(record) = request.message.clone() else {
+            continue;
+        };
         if jobs_tx.send(Job::Commit(record, tx)).is_err() {
             failure = Some(ArchiverError::WriterGone);
             break;
@@ -166,12 +175,22 @@ pub async fn run(
                 // permanent, so refused; the archiver keeps running.
                 report.refused += 1;
                 tracing::warn!(episode = %episode_id, error = %e, "refusing an episode");
-                reply(request, Message::Refused { reason: e.to_string() }).await;
+                reply(
+                    request,
+                    Message::Refused {
+                        reason: e.to_string(),
+                    },
+                )
+                .await;
             }
             Ok(Err(e)) => {
                 tracing::error!(episode = %episode_id, error = %e, "cannot write the dataset; stopping");
                 let reason = format!("archiver cannot write: {e}");
-                reply(request, Message::CommitReply(CommitReply::Failed { episode_id, reason })).await;
+                reply(
+                    request,
+                    Message::CommitReply(CommitReply::Failed { episode_id, reason }),
+                )
+                .await;
                 failure = Some(dataset_err(e));
                 break;
             }
@@ -184,7 +203,11 @@ pub async fn run(
     drop(commits);
     bus.close().await;
     let (tx, rx) = oneshot::channel();
-    let finished = if jobs_tx.send(Job::Finish(tx)).is_ok() { rx.await.ok() } else { None };
+    let finished = if jobs_tx.send(Job::Finish(tx)).is_ok() {
+        rx.await.ok()
+    } else {
+        None
+    };
     drop(jobs_tx);
     if thread.join().is_err() {
         tracing::error!("dataset writer thread panicked");

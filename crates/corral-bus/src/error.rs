@@ -11,7 +11,11 @@ pub enum BusError {
     Open { detail: String },
     /// Declaring a publisher, subscriber, queryable or token failed.
     #[error("cannot declare {what} on `{key}`: {detail}")]
-    Declare { what: &'static str, key: String, detail: String },
+    Declare {
+        what: &'static str,
+        key: String,
+        detail: String,
+    },
     /// Publishing failed.
     #[error("cannot publish on `{key}`: {detail}")]
     Publish { key: String, detail: String },

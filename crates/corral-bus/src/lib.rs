@@ -26,13 +26,13 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use corral_wire::{decode, encode, Message};
+use corral_wire::{Message, decode, encode};
 use tokio::sync::watch;
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::SampleKind;
 
-pub use config::{free_tcp_endpoint, BusConfig, Mode};
+pub use config::{BusConfig, Mode, free_tcp_endpoint};
 pub use error::BusError;
 
 /// How a publisher treats its traffic.

@@ -6,10 +6,10 @@ use std::time::Duration;
 use anyhow::Context;
 use corral_bus::{Bus, BusConfig};
 use corral_coordinator::{CoordinatorConfig, OperatorEntry};
-use corral_teleop::{percentile, BotConfig};
-use corral_wire::teleop_to_worker::{Action, ActionPayload};
-use corral_wire::worker_to_teleop::Observation;
+use corral_teleop::{BotConfig, percentile};
 use corral_wire::Message;
+use corral_wire::teleop_to_worker::Action;
+use corral_wire::worker_to_teleop::Observation;
 use tokio_util::sync::CancellationToken;
 
 use crate::args::{BenchArgs, BenchWhich};
@@ -52,8 +52,10 @@ fn payload_sizes(task: &str) -> anyhow::Result<(usize, usize)> {
         success: false,
         done: false,
     });
-    let _ = ActionPayload::Discrete(0);
-    Ok((corral_wire::encode(&action)?.len(), corral_wire::encode(&obs)?.len()))
+    Ok((
+        corral_wire::encode(&action)?.len(),
+        corral_wire::encode(&obs)?.len(),
+    ))
 }
 
 async fn rtt(samples: usize, task: &str) -> anyhow::Result<()> {
@@ -62,15 +64,18 @@ async fn rtt(samples: usize, task: &str) -> anyhow::Result<()> {
     let endpoint = corral_bus::free_tcp_endpoint()?;
     let router = Bus::open(&BusConfig::router(vec![endpoint.clone()])).await?;
     let client = || BusConfig::client(vec![endpoint.clone()]);
-    println!("corral bench rtt: task {task}, action {action_bytes} B, observation {obs_bytes} B, {samples} samples each, both through one local router");
+    println!(
+        "corral bench rtt: task {task}, action {action_bytes} B, observation {obs_bytes} B, {samples} samples each, both through one local router"
+    );
 
     // 1. Raw Zenoh: two sessions, the same payload sizes and QoS, no corral on either side.
     let a = Bus::open(&client()).await?;
     let b = Bus::open(&client()).await?;
     let warmup = (samples / 10).max(20);
-    let mut raw = corral_bus::bench::raw_ping_pong(&a, &b, action_bytes, obs_bytes, samples + warmup)
-        .await
-        .context("raw zenoh ping-pong")?;
+    let mut raw =
+        corral_bus::bench::raw_ping_pong(&a, &b, action_bytes, obs_bytes, samples + warmup)
+            .await
+            .context("raw zenoh ping-pong")?;
     raw.drain(..warmup);
     a.close().await;
     b.close().await;
@@ -79,11 +84,12 @@ async fn rtt(samples: usize, task: &str) -> anyhow::Result<()> {
     // worker validates and applies it in one physics step, renders, publishes → observation
     // received by the operator.
     let stop = CancellationToken::new();
+    let stop_worker = CancellationToken::new();
     let dir = tempdir()?;
     let env = corral_sim::make_env(task)?;
     let spec = env.spec().clone();
-    let episodes = (samples + warmup).div_ceil(spec.max_steps as usize / 2).max(1) as u32;
-    let plan = crate::up::plan_for(&[task.to_string()], episodes)?;
+    let _ = spec;
+    let plan = crate::up::plan_for(&[task.to_string()], 1_000_000)?;
     let archiver = tokio::spawn(corral_archiver::run(
         corral_archiver::ArchiverConfig::new(client(), dir.clone()),
         stop.clone().cancelled_owned(),
@@ -91,9 +97,13 @@ async fn rtt(samples: usize, task: &str) -> anyhow::Result<()> {
     let coordinator = tokio::spawn(corral_coordinator::run(
         CoordinatorConfig {
             bus: client(),
-            operators: vec![OperatorEntry { id: "bench".into(), token: "bench".into(), proficiency: "better".into() }],
+            operators: vec![OperatorEntry {
+                id: "bench".into(),
+                token: "bench".into(),
+                proficiency: "better".into(),
+            }],
             plan,
-            episodes_per_session: episodes,
+            episodes_per_session: 4,
             lockstep: true,
         },
         stop.clone().cancelled_owned(),
@@ -101,30 +111,59 @@ async fn rtt(samples: usize, task: &str) -> anyhow::Result<()> {
     ));
     let mut wcfg = corral_worker::WorkerConfig::new("bench-worker", client());
     wcfg.capacity = 1;
-    let worker = tokio::spawn(corral_worker::run(wcfg, stop.clone().cancelled_owned()));
-    let mut bcfg = BotConfig::new("bench", "bench", client());
-    bcfg.episodes = Some(episodes);
-    let report = corral_teleop::run_bot(bcfg, std::future::pending()).await.context("bench operator")?;
+    let worker = tokio::spawn(corral_worker::run(
+        wcfg,
+        stop_worker.clone().cancelled_owned(),
+    ));
+    // Episodes end early when the task succeeds: keep collecting until there are enough
+    // round trips.
+    let mut corral = Vec::new();
+    while corral.len() < samples + warmup {
+        let mut bcfg = BotConfig::new("bench", "bench", client());
+        bcfg.episodes = Some(4);
+        let report = corral_teleop::run_bot(bcfg, std::future::pending())
+            .await
+            .context("bench operator")?;
+        corral.extend(report.rtt);
+    }
+    // The worker first: it reports its last episodes to the coordinator before that stops.
+    stop_worker.cancel();
+    let _ = worker.await;
     stop.cancel();
     let _ = coordinator.await;
-    let _ = worker.await;
     let _ = archiver.await;
     router.close().await;
     let _ = std::fs::remove_dir_all(&dir);
 
-    let mut corral = report.rtt.clone();
-    // Lockstep samples arrive in order of time in the report only after sorting; drop warm-up
-    // by count from the sorted tail ends symmetrically is wrong, so keep all but require enough.
-    if corral.len() < samples {
-        anyhow::bail!("only {} corral round trips measured (wanted {samples})", corral.len());
-    }
+    // The first round trips in time order are the warm-up, as for raw Zenoh.
+    corral.drain(..warmup);
+    corral.truncate(samples);
+    raw.truncate(samples);
     corral.sort();
     raw.sort();
-    let stat = |v: &[Duration], p: f64| percentile(v, p).map_or(f64::NAN, |d| d.as_secs_f64() * 1e6);
-    let (r50, r99, c50, c99) = (stat(&raw, 50.0), stat(&raw, 99.0), stat(&corral, 50.0), stat(&corral, 99.0));
+    let stat =
+        |v: &[Duration], p: f64| percentile(v, p).map_or(f64::NAN, |d| d.as_secs_f64() * 1e6);
+    let (r50, r99, c50, c99) = (
+        stat(&raw, 50.0),
+        stat(&raw, 99.0),
+        stat(&corral, 50.0),
+        stat(&corral, 99.0),
+    );
     println!("{:<34} {:>10} {:>10} {:>8}", "", "p50 µs", "p99 µs", "n");
-    println!("{:<34} {:>10.0} {:>10.0} {:>8}", "raw zenoh ping-pong", r50, r99, raw.len());
-    println!("{:<34} {:>10.0} {:>10.0} {:>8}", "corral action→step→observation", c50, c99, corral.len());
+    println!(
+        "{:<34} {:>10.0} {:>10.0} {:>8}",
+        "raw zenoh ping-pong",
+        r50,
+        r99,
+        raw.len()
+    );
+    println!(
+        "{:<34} {:>10.0} {:>10.0} {:>8}",
+        "corral action→step→observation",
+        c50,
+        c99,
+        corral.len()
+    );
     println!(
         "ratio corral/raw: p50 {:.2}× (target ≤ 1.5×), p99 {:.2}× (target ≤ 2×)",
         c50 / r50,

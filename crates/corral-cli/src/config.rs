@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context};
+use anyhow::{Context, bail};
 use corral_bus::{BusConfig, Mode};
 use corral_coordinator::{CoordinatorConfig, OperatorEntry, Plan};
 use serde::Deserialize;
@@ -98,7 +98,8 @@ fn bus(args: &BusArgs, file: &FileConfig, default: BusConfig) -> anyhow::Result<
         cfg.zenoh_config = args.zenoh_config.clone();
     }
     // Catch a bad endpoint or file now, with the flag's name in the message.
-    cfg.to_zenoh().context("while resolving the bus configuration")?;
+    cfg.to_zenoh()
+        .context("while resolving the bus configuration")?;
     Ok(cfg)
 }
 
@@ -107,7 +108,11 @@ fn client_default() -> BusConfig {
 }
 
 pub fn router_bus(args: &RouterArgs, file: &FileConfig) -> anyhow::Result<BusConfig> {
-    let mut cfg = bus(&args.bus, file, BusConfig::router(vec![DEFAULT_ROUTER_LISTEN.into()]))?;
+    let mut cfg = bus(
+        &args.bus,
+        file,
+        BusConfig::router(vec![DEFAULT_ROUTER_LISTEN.into()]),
+    )?;
     cfg.mode = Mode::Router;
     if cfg.listen.is_empty() {
         cfg.listen = vec![DEFAULT_ROUTER_LISTEN.into()];
@@ -118,7 +123,9 @@ pub fn router_bus(args: &RouterArgs, file: &FileConfig) -> anyhow::Result<BusCon
 pub fn coordinator(args: &CoordinatorArgs, file: &FileConfig) -> anyhow::Result<CoordinatorConfig> {
     let c = &file.coordinator;
     let Some(plan) = c.plan.clone() else {
-        bail!("the coordinator needs a plan: add [[coordinator.plan.tasks]] to the config file (see config/corral.toml)");
+        bail!(
+            "the coordinator needs a plan: add [[coordinator.plan.tasks]] to the config file (see config/corral.toml)"
+        );
     };
     let cfg = CoordinatorConfig {
         bus: bus(&args.bus, file, client_default())?,
@@ -143,13 +150,17 @@ pub fn worker(args: &WorkerArgs, file: &FileConfig) -> anyhow::Result<corral_wor
     Ok(cfg)
 }
 
-pub fn archiver(args: &ArchiverArgs, file: &FileConfig) -> anyhow::Result<corral_archiver::ArchiverConfig> {
+pub fn archiver(
+    args: &ArchiverArgs,
+    file: &FileConfig,
+) -> anyhow::Result<corral_archiver::ArchiverConfig> {
     let out = args
         .out
         .clone()
         .or_else(|| file.archiver.out.clone())
         .unwrap_or_else(|| PathBuf::from("data"));
-    let mut cfg = corral_archiver::ArchiverConfig::new(bus(&args.bus, file, client_default())?, out);
+    let mut cfg =
+        corral_archiver::ArchiverConfig::new(bus(&args.bus, file, client_default())?, out);
     if let Some(max) = file.archiver.shard_max_bytes {
         cfg.writer.shard_max_bytes = max;
     }
@@ -167,7 +178,8 @@ pub fn bot(args: &TeleopArgs, file: &FileConfig) -> anyhow::Result<corral_teleop
     let Some(token) = args.token.clone().or_else(|| t.token.clone()) else {
         bail!("a token is required: --token, CORRAL_TOKEN or [teleop] token");
     };
-    let mut cfg = corral_teleop::BotConfig::new(&operator, &token, bus(&args.bus, file, client_default())?);
+    let mut cfg =
+        corral_teleop::BotConfig::new(&operator, &token, bus(&args.bus, file, client_default())?);
     if let Some(s) = args.skill.or(t.skill) {
         if !(0.0..=1.0).contains(&s) {
             bail!("--skill must be within [0, 1], got {s}");
@@ -193,7 +205,10 @@ mod tests {
     fn the_shipped_config_file_parses_and_resolves() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/corral.toml");
         let file = FileConfig::load(Some(&path)).unwrap();
-        let args = CoordinatorArgs { bus: BusArgs::default(), lockstep: false };
+        let args = CoordinatorArgs {
+            bus: BusArgs::default(),
+            lockstep: false,
+        };
         let cfg = coordinator(&args, &file).unwrap();
         assert!(!cfg.plan.tasks.is_empty());
         assert!(!cfg.operators.is_empty());
@@ -211,11 +226,19 @@ mod tests {
 
     #[test]
     fn flags_override_the_file() {
-        let file: FileConfig = toml::from_str("[bus]\nmode = \"client\"\nconnect = [\"tcp/10.0.0.1:7447\"]\n").unwrap();
-        let args = BusArgs { connect: vec!["tcp/127.0.0.1:9999".into()], ..BusArgs::default() };
+        let file: FileConfig =
+            toml::from_str("[bus]\nmode = \"client\"\nconnect = [\"tcp/10.0.0.1:7447\"]\n")
+                .unwrap();
+        let args = BusArgs {
+            connect: vec!["tcp/127.0.0.1:9999".into()],
+            ..BusArgs::default()
+        };
         let cfg = bus(&args, &file, client_default()).unwrap();
         assert_eq!(cfg.connect, vec!["tcp/127.0.0.1:9999".to_string()]);
-        let bad = BusArgs { mode: Some("hub".into()), ..BusArgs::default() };
+        let bad = BusArgs {
+            mode: Some("hub".into()),
+            ..BusArgs::default()
+        };
         assert!(bus(&bad, &file, client_default()).is_err());
     }
 }

@@ -16,10 +16,16 @@ use args::{Cli, Command, DatasetCommand};
 fn main() -> ExitCode {
     let cli = Cli::parse();
     // `up` runs every role in one process: their per-episode logs would drown the summary.
-    let quiet = matches!(cli.command, Command::Up(_) | Command::Bench(_) | Command::Dataset(_));
+    let quiet = matches!(
+        cli.command,
+        Command::Up(_) | Command::Bench(_) | Command::Dataset(_)
+    );
     init_logging(cli.verbose, quiet);
     // Zenoh needs a multi-threaded runtime (it panics on current_thread).
-    let runtime = match tokio::runtime::Builder::new_multi_thread().enable_all().build() {
+    let runtime = match tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+    {
         Ok(rt) => rt,
         Err(e) => {
             eprintln!("error: cannot start the async runtime: {e}");
@@ -38,7 +44,9 @@ fn main() -> ExitCode {
 fn init_logging(verbose: u8, quiet: bool) {
     let default = match (verbose, quiet) {
         (0, true) => "warn",
-        (0, false) => "warn,corral_cli=info,corral_worker=info,corral_coordinator=info,corral_archiver=info,corral_teleop=info",
+        (0, false) => {
+            "warn,corral_cli=info,corral_worker=info,corral_coordinator=info,corral_archiver=info,corral_teleop=info"
+        }
         (1, _) => "info",
         _ => "debug",
     };
@@ -59,7 +67,9 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Router(args) => {
             let bus = config::router_bus(&args, &file)?;
             let endpoints = bus.listen.join(", ");
-            let b = corral_bus::Bus::open(&bus).await.context("while starting the router")?;
+            let b = corral_bus::Bus::open(&bus)
+                .await
+                .context("while starting the router")?;
             eprintln!("corral router listening on {endpoints}; Ctrl-C stops it");
             shutdown_signal().await;
             b.close().await;
@@ -70,12 +80,17 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
             let progress = corral_coordinator::run(cfg, shutdown_signal(), None)
                 .await
                 .context("coordinator")?;
-            eprintln!("coordinator stopped: {} episodes committed", progress.total_committed());
+            eprintln!(
+                "coordinator stopped: {} episodes committed",
+                progress.total_committed()
+            );
             Ok(())
         }
         Command::Worker(args) => {
             let cfg = config::worker(&args, &file)?;
-            let report = corral_worker::run(cfg, shutdown_signal()).await.context("worker")?;
+            let report = corral_worker::run(cfg, shutdown_signal())
+                .await
+                .context("worker")?;
             eprintln!(
                 "worker stopped: {} sessions, {} episodes committed, {} undelivered",
                 report.sessions, report.episodes_committed, report.episodes_undelivered
@@ -84,7 +99,9 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Archiver(args) => {
             let cfg = config::archiver(&args, &file)?;
-            let report = corral_archiver::run(cfg, shutdown_signal()).await.context("archiver")?;
+            let report = corral_archiver::run(cfg, shutdown_signal())
+                .await
+                .context("archiver")?;
             eprintln!(
                 "archiver stopped: {} committed, {} duplicates, {} refused",
                 report.committed, report.duplicates, report.refused
@@ -93,7 +110,9 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Teleop(args) => {
             let cfg = config::bot(&args, &file)?;
-            let report = corral_teleop::run_bot(cfg, shutdown_signal()).await.context("teleop bot")?;
+            let report = corral_teleop::run_bot(cfg, shutdown_signal())
+                .await
+                .context("teleop bot")?;
             println!("{}", up::bot_line(&report));
             Ok(())
         }
@@ -112,7 +131,7 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
 pub(crate) async fn shutdown_signal() {
     #[cfg(unix)]
     {
-        use tokio::signal::unix::{signal, SignalKind};
+        use tokio::signal::unix::{SignalKind, signal};
         match signal(SignalKind::terminate()) {
             Ok(mut term) => {
                 tokio::select! {

@@ -5,10 +5,10 @@
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
-use anyhow::{bail, Context};
+use anyhow::{Context, bail};
 use corral_bus::{Bus, BusConfig};
 use corral_coordinator::{CoordinatorConfig, OperatorEntry, Plan, PlanTask, Progress};
-use corral_teleop::{percentile, BotConfig, BotReport};
+use corral_teleop::{BotConfig, BotReport, percentile};
 use tokio::sync::watch;
 use tokio_util::sync::CancellationToken;
 
@@ -56,7 +56,11 @@ pub async fn run(args: UpArgs) -> anyhow::Result<()> {
     let started = Instant::now();
     eprintln!(
         "corral up: router on {endpoint}; {} workers × {} slots; {} operators × {} episodes; dataset {}",
-        args.workers, args.capacity, args.operators, args.episodes, args.out.display()
+        args.workers,
+        args.capacity,
+        args.operators,
+        args.episodes,
+        args.out.display()
     );
 
     let router = Bus::open(&BusConfig::router(vec![endpoint.clone()]))
@@ -64,8 +68,9 @@ pub async fn run(args: UpArgs) -> anyhow::Result<()> {
         .with_context(|| format!("while starting the router on {endpoint}"))?;
     let client = || BusConfig::client(vec![endpoint.clone()]);
 
-    // Roles stop in order: operators, then coordinator and workers, then the archiver (so that
-    // every episode a worker still holds reaches it).
+    // Roles stop in order: operators, workers (which deliver what they still hold and report it),
+    // the coordinator (which counts those reports), and last the archiver.
+    let stop_workers = CancellationToken::new();
     let stop_roles = CancellationToken::new();
     let stop_archiver = CancellationToken::new();
 
@@ -98,7 +103,10 @@ pub async fn run(args: UpArgs) -> anyhow::Result<()> {
     for i in 0..args.workers {
         let mut cfg = corral_worker::WorkerConfig::new(&format!("worker-{}", i + 1), client());
         cfg.capacity = args.capacity;
-        workers.push(tokio::spawn(corral_worker::run(cfg, stop_roles.clone().cancelled_owned())));
+        workers.push(tokio::spawn(corral_worker::run(
+            cfg,
+            stop_workers.clone().cancelled_owned(),
+        )));
     }
 
     let mut bots = Vec::new();
@@ -108,7 +116,10 @@ pub async fn run(args: UpArgs) -> anyhow::Result<()> {
         // Operators differ as people do: skill falls off with the proficiency label.
         cfg.skill = [1.0, 0.8, 0.6][i % 3];
         cfg.seed = i as u64 + 1;
-        bots.push(tokio::spawn(corral_teleop::run_bot(cfg, stop_roles.clone().cancelled_owned())));
+        bots.push(tokio::spawn(corral_teleop::run_bot(
+            cfg,
+            stop_workers.clone().cancelled_owned(),
+        )));
     }
 
     let deadline = Duration::from_secs(args.timeout_s);
@@ -124,12 +135,13 @@ pub async fn run(args: UpArgs) -> anyhow::Result<()> {
         }
         // Every recorded episode reaches the coordinator's count once the archiver has it.
         let recorded: u32 = reports.iter().map(|r| r.episodes.len() as u32).sum();
-        let _ = progress_rx.wait_for(|p| p.total_committed() >= recorded).await;
+        let _ = progress_rx
+            .wait_for(|p| p.total_committed() >= recorded)
+            .await;
     };
     let timed_out = tokio::time::timeout(deadline, collect).await.is_err();
 
-    stop_roles.cancel();
-    let progress = coordinator.await.context("coordinator task")?.context("coordinator")?;
+    stop_workers.cancel();
     let mut worker_lines = Vec::new();
     for (i, w) in workers.into_iter().enumerate() {
         match w.await.context("worker task")? {
@@ -143,11 +155,22 @@ pub async fn run(args: UpArgs) -> anyhow::Result<()> {
             Err(e) => failures.push(format!("worker-{}: {e}", i + 1)),
         }
     }
+    stop_roles.cancel();
+    let progress = coordinator
+        .await
+        .context("coordinator task")?
+        .context("coordinator")?;
     stop_archiver.cancel();
-    let archived = archiver.await.context("archiver task")?.context("archiver")?;
+    let archived = archiver
+        .await
+        .context("archiver task")?
+        .context("archiver")?;
     router.close().await;
 
-    println!("corral up: collected in {:.1} s", started.elapsed().as_secs_f64());
+    println!(
+        "corral up: collected in {:.1} s",
+        started.elapsed().as_secs_f64()
+    );
     for r in &reports {
         println!("  {}", bot_line(r));
     }
@@ -161,7 +184,10 @@ pub async fn run(args: UpArgs) -> anyhow::Result<()> {
     );
     let reader = corral_dataset::DatasetReader::open(&args.out)
         .with_context(|| format!("while reopening {}", args.out.display()))?;
-    println!("{}", reader.info().context("while summarising the dataset")?);
+    println!(
+        "{}",
+        reader.info().context("while summarising the dataset")?
+    );
 
     if timed_out {
         bail!("collection did not finish within {} s", args.timeout_s);
@@ -189,15 +215,22 @@ pub fn bot_line(r: &BotReport) -> String {
         .filter(|e| e.outcome == corral_wire::record::EpisodeOutcome::Success)
         .count();
     let steps: u32 = r.episodes.iter().map(|e| e.steps).sum();
-    let fmt = |d: Option<Duration>| d.map_or("-".into(), |d| format!("{:.0} µs", d.as_secs_f64() * 1e6));
-    let what = if r.lockstep { "round trip" } else { "action→next observation" };
+    let mut rtt = r.rtt.clone();
+    rtt.sort();
+    let fmt =
+        |d: Option<Duration>| d.map_or("-".into(), |d| format!("{:.0} µs", d.as_secs_f64() * 1e6));
+    let what = if r.lockstep {
+        "round trip"
+    } else {
+        "action→next observation"
+    };
     format!(
         "{}: {} episodes ({ok} successful, {steps} steps) in {} session(s); {what} p50 {} p99 {}; {}",
         r.operator_id,
         r.episodes.len(),
         r.sessions.len(),
-        fmt(percentile(&r.rtt, 50.0)),
-        fmt(percentile(&r.rtt, 99.0)),
+        fmt(percentile(&rtt, 50.0)),
+        fmt(percentile(&rtt, 99.0)),
         r.stop_reason
     )
 }
@@ -217,7 +250,10 @@ mod tests {
 
     #[test]
     fn the_plan_spreads_the_total_over_tasks() {
-        let tasks = vec!["pendulum-swingup".to_string(), "cartpole-balance".to_string()];
+        let tasks = vec![
+            "pendulum-swingup".to_string(),
+            "cartpole-balance".to_string(),
+        ];
         let plan = plan_for(&tasks, 7).unwrap();
         let targets: Vec<u32> = plan.tasks.iter().map(|t| t.target_episodes).collect();
         assert_eq!(targets, vec![4, 3]);

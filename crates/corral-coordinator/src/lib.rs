@@ -31,11 +31,11 @@ mod state;
 use std::future::Future;
 use std::time::Duration;
 
-use corral_bus::{keys, Bus, BusConfig, Presence};
+use corral_bus::{Bus, BusConfig, Presence, keys};
+use corral_wire::Message;
 use corral_wire::coordinator_to_worker::{OpenSession, OpenSessionReply};
 use corral_wire::teleop_to_coordinator::{Assignment, Join, JoinReply};
 use corral_wire::worker_to_teleop::SessionEventKind;
-use corral_wire::Message;
 use serde::{Deserialize, Serialize};
 use tokio::sync::watch;
 
@@ -103,7 +103,10 @@ impl CoordinatorConfig {
         let mut seen = std::collections::HashSet::new();
         for op in &self.operators {
             if !keys::is_valid_id(&op.id) {
-                return bad(format!("operator id `{}` must be letters, digits, `-`, `_`, `.`", op.id));
+                return bad(format!(
+                    "operator id `{}` must be letters, digits, `-`, `_`, `.`",
+                    op.id
+                ));
             }
             if op.token.is_empty() {
                 return bad(format!("operator `{}` has an empty token", op.id));
@@ -117,7 +120,10 @@ impl CoordinatorConfig {
         }
         for t in &self.plan.tasks {
             if !(t.control_rate_hz.is_finite() && t.control_rate_hz > 0.0) {
-                return bad(format!("task `{}`: control rate must be positive", t.task_id));
+                return bad(format!(
+                    "task `{}`: control rate must be positive",
+                    t.task_id
+                ));
             }
         }
         Ok(())
@@ -190,12 +196,12 @@ pub async fn run(
                 publish(&state);
             }
             Some(received) = events.recv() => {
-                if let Message::SessionEvent(ev) = received.message {
-                    if let SessionEventKind::SessionClosed { reason, episodes_recorded } = &ev.kind {
-                        tracing::info!(session = %ev.session_id, reason = %reason, "session closed");
-                        state.session_closed(&ev.session_id, *episodes_recorded);
-                        publish(&state);
-                    }
+                if let Message::SessionEvent(ev) = received.message
+                    && let SessionEventKind::SessionClosed { reason, episodes_recorded } = &ev.kind
+                {
+                    tracing::info!(session = %ev.session_id, reason = %reason, "session closed");
+                    state.session_closed(&ev.session_id, *episodes_recorded);
+                    publish(&state);
                 }
             }
             Some(presence) = workers_alive.recv() => {
@@ -213,28 +219,50 @@ pub async fn run(
     Ok(final_progress)
 }
 
-async fn handle_join(bus: &Bus, config: &CoordinatorConfig, state: &mut State, join: &Join) -> Message {
+async fn handle_join(
+    bus: &Bus,
+    config: &CoordinatorConfig,
+    state: &mut State,
+    join: &Join,
+) -> Message {
     let Some(operator) = config.operators.iter().find(|o| o.id == join.operator_id) else {
         tracing::warn!(operator = %join.operator_id, "join refused: unknown operator");
-        return Message::JoinReply(JoinReply::Refused { reason: format!("unknown operator `{}`", join.operator_id) });
+        return Message::JoinReply(JoinReply::Refused {
+            reason: format!("unknown operator `{}`", join.operator_id),
+        });
     };
     if !constant_time_eq(operator.token.as_bytes(), join.token.as_bytes()) {
         tracing::warn!(operator = %join.operator_id, "join refused: bad token");
-        return Message::JoinReply(JoinReply::Refused { reason: "bad token".into() });
+        return Message::JoinReply(JoinReply::Refused {
+            reason: "bad token".into(),
+        });
     }
     if let Some(session) = state.open_session_of(&operator.id) {
         return Message::JoinReply(JoinReply::Refused {
-            reason: format!("operator `{}` already has session `{session}` open", operator.id),
+            reason: format!(
+                "operator `{}` already has session `{session}` open",
+                operator.id
+            ),
         });
     }
     let Some((task, episodes)) = state.next_task(config.episodes_per_session) else {
-        let reason = if state.plan_complete() { "the collection plan is complete" } else { "every remaining episode is being collected" };
-        return Message::JoinReply(JoinReply::NoWork { reason: reason.into(), retry: !state.plan_complete() });
+        let reason = if state.plan_complete() {
+            "the collection plan is complete"
+        } else {
+            "every remaining episode is being collected"
+        };
+        return Message::JoinReply(JoinReply::NoWork {
+            reason: reason.into(),
+            retry: !state.plan_complete(),
+        });
     };
     // Try workers by free capacity until one opens the session.
     let candidates = state.workers_for(&task.embodiment);
     if candidates.is_empty() {
-        return Message::JoinReply(JoinReply::NoWork { reason: format!("no worker free for `{}`", task.embodiment), retry: true });
+        return Message::JoinReply(JoinReply::NoWork {
+            reason: format!("no worker free for `{}`", task.embodiment),
+            retry: true,
+        });
     }
     let session_id = state.new_session_id();
     for worker_id in candidates {
@@ -260,9 +288,23 @@ async fn handle_join(bus: &Bus, config: &CoordinatorConfig, state: &mut State, j
             proficiency: operator.proficiency.clone(),
             seed_base: state.seed_for(&session_id),
         });
-        match bus.query(&keys::worker_control(&worker_id), &open, Duration::from_secs(3)).await {
-            Ok(Message::OpenSessionReply(OpenSessionReply::Opened { instruction, action_space })) => {
-                let assignment = Assignment { instruction, action_space, ..assignment };
+        match bus
+            .query(
+                &keys::worker_control(&worker_id),
+                &open,
+                Duration::from_secs(3),
+            )
+            .await
+        {
+            Ok(Message::OpenSessionReply(OpenSessionReply::Opened {
+                instruction,
+                action_space,
+            })) => {
+                let assignment = Assignment {
+                    instruction,
+                    action_space,
+                    ..assignment
+                };
                 state.session_opened(&assignment);
                 tracing::info!(operator = %operator.id, session = %session_id, worker = %worker_id, task = %task.task_id, episodes, "session assigned");
                 return Message::JoinReply(JoinReply::Assigned(assignment));
@@ -270,11 +312,18 @@ async fn handle_join(bus: &Bus, config: &CoordinatorConfig, state: &mut State, j
             Ok(Message::OpenSessionReply(OpenSessionReply::Refused { reason })) => {
                 tracing::warn!(worker = %worker_id, reason = %reason, "worker refused a session");
             }
-            Ok(other) => tracing::warn!(worker = %worker_id, reply = other.kind(), "unexpected reply to open session"),
-            Err(e) => tracing::warn!(worker = %worker_id, error = %e, "worker did not open the session"),
+            Ok(other) => {
+                tracing::warn!(worker = %worker_id, reply = other.kind(), "unexpected reply to open session")
+            }
+            Err(e) => {
+                tracing::warn!(worker = %worker_id, error = %e, "worker did not open the session")
+            }
         }
     }
-    Message::JoinReply(JoinReply::NoWork { reason: "no worker could open the session".into(), retry: true })
+    Message::JoinReply(JoinReply::NoWork {
+        reason: "no worker could open the session".into(),
+        retry: true,
+    })
 }
 
 /// Compares secrets without leaking where they differ through timing.

@@ -100,7 +100,9 @@ impl State {
     }
 
     pub(crate) fn plan_complete(&self) -> bool {
-        self.tasks.iter().all(|t| self.committed(&t.task_id) >= t.target_episodes)
+        self.tasks
+            .iter()
+            .all(|t| self.committed(&t.task_id) >= t.target_episodes)
     }
 
     fn committed(&self, task_id: &str) -> u32 {
@@ -130,7 +132,11 @@ impl State {
     pub(crate) fn next_task(&self, per_session: u32) -> Option<(PlanTask, u32)> {
         self.tasks
             .iter()
-            .filter(|t| self.workers.values().any(|w| w.embodiments.contains(&t.embodiment)))
+            .filter(|t| {
+                self.workers
+                    .values()
+                    .any(|w| w.embodiments.contains(&t.embodiment))
+            })
             .map(|t| {
                 let have = self.committed(&t.task_id) + self.reserved(&t.task_id);
                 (t, t.target_episodes.saturating_sub(have))
@@ -169,10 +175,9 @@ impl State {
     /// A seed base unique to the session, so no two sessions replay the same episodes.
     pub(crate) fn seed_for(&self, session_id: &str) -> u64 {
         // FNV-1a: stable across builds and platforms, unlike std's hasher.
-        session_id
-            .bytes()
-            .fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3))
-            & 0x0000_ffff_ffff_ff00
+        session_id.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+            (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3)
+        }) & 0x0000_ffff_ffff_ff00
     }
 
     pub(crate) fn session_opened(&mut self, a: &Assignment) {
@@ -213,11 +218,14 @@ impl State {
     }
 
     pub(crate) fn worker_hello(&mut self, hello: &WorkerHello) {
-        let w = self.workers.entry(hello.worker_id.clone()).or_insert(Worker {
-            capacity: hello.capacity,
-            embodiments: Vec::new(),
-            sessions: HashSet::new(),
-        });
+        let w = self
+            .workers
+            .entry(hello.worker_id.clone())
+            .or_insert(Worker {
+                capacity: hello.capacity,
+                embodiments: Vec::new(),
+                sessions: HashSet::new(),
+            });
         w.capacity = hello.capacity;
         w.embodiments = hello.embodiments.clone();
         w.sessions.extend(hello.active_sessions.iter().cloned());
@@ -250,11 +258,23 @@ impl State {
         if !self.counted.insert(m.episode_id.clone()) {
             return;
         }
-        *self.progress.committed.entry(m.task_id.clone()).or_insert(0) += 1;
+        *self
+            .progress
+            .committed
+            .entry(m.task_id.clone())
+            .or_insert(0) += 1;
         if m.success {
-            *self.progress.successes.entry(m.task_id.clone()).or_insert(0) += 1;
+            *self
+                .progress
+                .successes
+                .entry(m.task_id.clone())
+                .or_insert(0) += 1;
         }
-        *self.progress.per_operator.entry(m.operator_id.clone()).or_insert(0) += 1;
+        *self
+            .progress
+            .per_operator
+            .entry(m.operator_id.clone())
+            .or_insert(0) += 1;
     }
 }
 
@@ -267,11 +287,25 @@ mod tests {
     fn config() -> CoordinatorConfig {
         CoordinatorConfig {
             bus: corral_bus::BusConfig::default(),
-            operators: vec![OperatorEntry { id: "a".into(), token: "t".into(), proficiency: String::new() }],
+            operators: vec![OperatorEntry {
+                id: "a".into(),
+                token: "t".into(),
+                proficiency: String::new(),
+            }],
             plan: Plan {
                 tasks: vec![
-                    PlanTask { task_id: "p".into(), embodiment: "pendulum".into(), target_episodes: 6, control_rate_hz: 20.0 },
-                    PlanTask { task_id: "c".into(), embodiment: "cartpole".into(), target_episodes: 6, control_rate_hz: 50.0 },
+                    PlanTask {
+                        task_id: "p".into(),
+                        embodiment: "pendulum".into(),
+                        target_episodes: 6,
+                        control_rate_hz: 20.0,
+                    },
+                    PlanTask {
+                        task_id: "c".into(),
+                        embodiment: "cartpole".into(),
+                        target_episodes: 6,
+                        control_rate_hz: 50.0,
+                    },
                 ],
             },
             episodes_per_session: 4,
@@ -289,7 +323,13 @@ mod tests {
         }
     }
 
-    fn assignment(state: &mut State, op: &str, task: &PlanTask, episodes: u32, worker: &str) -> Assignment {
+    fn assignment(
+        state: &mut State,
+        op: &str,
+        task: &PlanTask,
+        episodes: u32,
+        worker: &str,
+    ) -> Assignment {
         Assignment {
             session_id: state.new_session_id(),
             operator_id: op.into(),
@@ -299,7 +339,12 @@ mod tests {
             instruction: String::new(),
             control_rate_hz: task.control_rate_hz,
             max_episodes: episodes,
-            action_space: ActionSpace { kind: ActionKind::Discrete { n: 2 }, low: vec![], high: vec![], names: vec![] },
+            action_space: ActionSpace {
+                kind: ActionKind::Discrete { n: 2 },
+                low: vec![],
+                high: vec![],
+                names: vec![],
+            },
             lockstep: false,
         }
     }
@@ -376,7 +421,10 @@ mod tests {
         let mut state = State::new(&config());
         state.worker_hello(&hello("w1", 1));
         state.worker_hello(&hello("w2", 3));
-        assert_eq!(state.workers_for("pendulum"), vec!["w2".to_string(), "w1".to_string()]);
+        assert_eq!(
+            state.workers_for("pendulum"),
+            vec!["w2".to_string(), "w1".to_string()]
+        );
         let task = config().plan.tasks[0].clone();
         let a = assignment(&mut state, "a", &task, 4, "w2");
         state.session_opened(&a);
@@ -400,8 +448,15 @@ mod tests {
         state.episode_report(&report(&a, 0, true, EpisodeOutcome::Success));
         // Closed after recording both; the second is still uploading.
         state.session_closed(&a.session_id, 2);
-        assert!(state.next_task(4).is_none(), "the in-flight episode stays reserved");
-        assert_eq!(state.open_session_of("a"), None, "the operator may join again");
+        assert!(
+            state.next_task(4).is_none(),
+            "the in-flight episode stays reserved"
+        );
+        assert_eq!(
+            state.open_session_of("a"),
+            None,
+            "the operator may join again"
+        );
         state.episode_report(&report(&a, 1, true, EpisodeOutcome::Success));
         assert!(state.plan_complete());
     }

@@ -3,13 +3,13 @@
 use std::future::Future;
 use std::time::{Duration, Instant};
 
-use corral_bus::{keys, Bus, BusConfig, Latest, Publisher, Qos, Queue};
+use corral_bus::{Bus, BusConfig, Latest, Publisher, Qos, Queue, keys};
 use corral_sim::scripted::ScriptedOperator;
 use corral_wire::record::EpisodeOutcome;
 use corral_wire::teleop_to_coordinator::{Assignment, Join, JoinReply};
 use corral_wire::teleop_to_worker::{Action, ControlCommand, SessionControl};
 use corral_wire::worker_to_teleop::SessionEventKind;
-use corral_wire::{unix_now_ns, Message};
+use corral_wire::{Message, unix_now_ns};
 
 use crate::TeleopError;
 
@@ -73,7 +73,8 @@ pub struct BotReport {
     pub sessions: Vec<String>,
     /// Episodes driven to their end.
     pub episodes: Vec<BotEpisode>,
-    /// Round trips: action published → observation reflecting it received, sorted. In lockstep
+    /// Round trips: action published → observation reflecting it received, in the order
+    /// measured. In lockstep
     /// this is the teleop round trip itself; in real time it includes the wait for the
     /// worker's next control tick.
     pub rtt: Vec<Duration>,
@@ -99,7 +100,9 @@ pub async fn run_bot(
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<BotReport, TeleopError> {
     let bus = Bus::open(&config.bus).await?;
-    let _alive = bus.alive(&keys::alive_operator(&config.operator_id)).await?;
+    let _alive = bus
+        .alive(&keys::alive_operator(&config.operator_id))
+        .await?;
     let mut report = BotReport {
         operator_id: config.operator_id.clone(),
         ..BotReport::default()
@@ -110,14 +113,16 @@ pub async fn run_bot(
         () = &mut shutdown => { report.stop_reason = "shutdown".into(); Ok(()) }
     };
     bus.close().await;
-    report.rtt.sort();
     result.map(|()| report)
 }
 
 async fn collect(bus: &Bus, config: &BotConfig, report: &mut BotReport) -> Result<(), TeleopError> {
     let mut seq: u64 = 0;
     loop {
-        if config.episodes.is_some_and(|n| report.episodes.len() as u32 >= n) {
+        if config
+            .episodes
+            .is_some_and(|n| report.episodes.len() as u32 >= n)
+        {
             report.stop_reason = "episodes done".into();
             return Ok(());
         }
@@ -142,17 +147,28 @@ async fn join(bus: &Bus, config: &BotConfig) -> Result<Option<Assignment>, Teleo
     let deadline = Instant::now() + config.join_timeout;
     let mut last = String::from("coordinator not reachable");
     while Instant::now() < deadline {
-        match bus.query(keys::COORDINATOR_JOIN, &join, config.reply_timeout).await {
+        match bus
+            .query(keys::COORDINATOR_JOIN, &join, config.reply_timeout)
+            .await
+        {
             Ok(Message::JoinReply(JoinReply::Assigned(a))) => return Ok(Some(a)),
-            Ok(Message::JoinReply(JoinReply::Refused { reason })) => return Err(TeleopError::Refused(reason)),
+            Ok(Message::JoinReply(JoinReply::Refused { reason })) => {
+                return Err(TeleopError::Refused(reason));
+            }
             Ok(Message::JoinReply(JoinReply::NoWork { retry: false, .. })) => return Ok(None),
-            Ok(Message::JoinReply(JoinReply::NoWork { reason, retry: true })) => last = reason,
+            Ok(Message::JoinReply(JoinReply::NoWork {
+                reason,
+                retry: true,
+            })) => last = reason,
             Ok(other) => last = format!("unexpected reply {}", other.kind()),
             Err(e) => last = e.to_string(),
         }
         tokio::time::sleep(Duration::from_millis(250)).await;
     }
-    Err(TeleopError::Protocol(format!("no assignment within {:?}: {last}", config.join_timeout)))
+    Err(TeleopError::Protocol(format!(
+        "no assignment within {:?}: {last}",
+        config.join_timeout
+    )))
 }
 
 async fn drive_session(
@@ -167,11 +183,16 @@ async fn drive_session(
     let mut sb = SessionBus {
         obs: bus.subscribe_latest(&keys::session_obs(sid)).await?,
         events: bus.subscribe_queue(&keys::session_event(sid), 256).await?,
-        actions: bus.publisher(&keys::session_action(sid), Qos::Teleop).await?,
+        actions: bus
+            .publisher(&keys::session_action(sid), Qos::Teleop)
+            .await?,
     };
     let mut policy = ScriptedOperator::new(&a.task_id, config.seed ^ fnv(sid), config.skill)?;
     for _ in 0..a.max_episodes {
-        if config.episodes.is_some_and(|n| report.episodes.len() as u32 >= n) {
+        if config
+            .episodes
+            .is_some_and(|n| report.episodes.len() as u32 >= n)
+        {
             control(bus, config, sid, ControlCommand::EndSession).await?;
             return Ok(());
         }
@@ -186,13 +207,21 @@ async fn drive_session(
                 _ => {}
             }
         };
-        let (outcome, steps) = drive_episode(config, a, &mut sb, &mut policy, &episode_id, seq, report).await?;
+        let (outcome, steps) =
+            drive_episode(config, a, &mut sb, &mut policy, &episode_id, seq, report).await?;
         tracing::debug!(episode = %episode_id, ?outcome, steps, "episode done");
-        report.episodes.push(BotEpisode { episode_id, task_id: a.task_id.clone(), outcome, steps });
+        report.episodes.push(BotEpisode {
+            episode_id,
+            task_id: a.task_id.clone(),
+            outcome,
+            steps,
+        });
     }
     // The worker closes the session after its last episode.
     loop {
-        if let SessionEventKind::SessionClosed { .. } = wait_event(&mut sb.events, config.reply_timeout).await? {
+        if let SessionEventKind::SessionClosed { .. } =
+            wait_event(&mut sb.events, config.reply_timeout).await?
+        {
             return Ok(());
         }
     }
@@ -232,11 +261,11 @@ async fn drive_episode(
                 if obs.episode_id != episode_id {
                     continue;
                 }
-                if let (Some((sent_seq, at)), Some(applied)) = (in_flight, obs.last_action_seq) {
-                    if applied >= sent_seq {
-                        report.rtt.push(at.elapsed());
-                        in_flight = None;
-                    }
+                if let (Some((sent_seq, at)), Some(applied)) = (in_flight, obs.last_action_seq)
+                    && applied >= sent_seq
+                {
+                    report.rtt.push(at.elapsed());
+                    in_flight = None;
                 }
                 if obs.done {
                     continue; // the EpisodeEnded event follows
@@ -245,10 +274,10 @@ async fn drive_episode(
                 // already answered: the action was lost, answer again (with a new sequence
                 // number, as any new action). A duplicate that merely crossed our action in
                 // flight is ignored.
-                if let Some((step, at)) = acted {
-                    if obs.step < step || (obs.step == step && at.elapsed() < RESEND_AFTER) {
-                        continue;
-                    }
+                if let Some((step, at)) = acted
+                    && (obs.step < step || (obs.step == step && at.elapsed() < RESEND_AFTER))
+                {
+                    continue;
                 }
                 acted = Some((obs.step, Instant::now()));
                 *seq += 1;
@@ -272,20 +301,36 @@ async fn drive_episode(
     }
 }
 
-async fn control(bus: &Bus, config: &BotConfig, sid: &str, command: ControlCommand) -> Result<(), TeleopError> {
+async fn control(
+    bus: &Bus,
+    config: &BotConfig,
+    sid: &str,
+    command: ControlCommand,
+) -> Result<(), TeleopError> {
     let message = Message::SessionControl(SessionControl {
         session_id: sid.to_string(),
         operator_id: config.operator_id.clone(),
         command: command.clone(),
     });
-    match bus.query(&keys::session_control(sid), &message, config.reply_timeout).await? {
+    match bus
+        .query(&keys::session_control(sid), &message, config.reply_timeout)
+        .await?
+    {
         Message::Ack => Ok(()),
-        Message::Refused { reason } => Err(TeleopError::Protocol(format!("{command:?} refused: {reason}"))),
-        other => Err(TeleopError::Protocol(format!("unexpected reply {} to {command:?}", other.kind()))),
+        Message::Refused { reason } => Err(TeleopError::Protocol(format!(
+            "{command:?} refused: {reason}"
+        ))),
+        other => Err(TeleopError::Protocol(format!(
+            "unexpected reply {} to {command:?}",
+            other.kind()
+        ))),
     }
 }
 
-async fn wait_event(events: &mut Queue, timeout: Duration) -> Result<SessionEventKind, TeleopError> {
+async fn wait_event(
+    events: &mut Queue,
+    timeout: Duration,
+) -> Result<SessionEventKind, TeleopError> {
     loop {
         let received = tokio::time::timeout(timeout, events.recv())
             .await
@@ -298,5 +343,7 @@ async fn wait_event(events: &mut Queue, timeout: Duration) -> Result<SessionEven
 }
 
 fn fnv(s: &str) -> u64 {
-    s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3))
+    s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3)
+    })
 }

@@ -14,7 +14,7 @@
 mod bot;
 mod error;
 
-pub use bot::{run_bot, BotConfig, BotEpisode, BotReport};
+pub use bot::{BotConfig, BotEpisode, BotReport, run_bot};
 pub use error::TeleopError;
 
 /// Percentile of a sample of durations (nearest rank); `None` for an empty sample.

@@ -86,6 +86,7 @@ pub struct LocalStack {
     /// The router's endpoint.
     pub endpoint: String,
     router: Bus,
+    stop_workers: CancellationToken,
     stop_roles: CancellationToken,
     stop_archiver: CancellationToken,
     coordinator: JoinHandle<Result<Progress, corral_coordinator::CoordinatorError>>,
@@ -111,8 +112,11 @@ impl LocalStack {
     /// every worker.
     pub async fn start(options: StackOptions) -> LocalStack {
         let endpoint = free_endpoint();
-        let router = Bus::open(&BusConfig::router(vec![endpoint.clone()])).await.unwrap();
+        let router = Bus::open(&BusConfig::router(vec![endpoint.clone()]))
+            .await
+            .unwrap();
         let client = BusConfig::client(vec![endpoint.clone()]);
+        let stop_workers = CancellationToken::new();
         let stop_roles = CancellationToken::new();
         let stop_archiver = CancellationToken::new();
         let archiver = tokio::spawn(corral_archiver::run(
@@ -157,12 +161,16 @@ impl LocalStack {
             .map(|id| {
                 let mut cfg = corral_worker::WorkerConfig::new(id, client.clone());
                 cfg.capacity = options.capacity;
-                tokio::spawn(corral_worker::run(cfg, stop_roles.clone().cancelled_owned()))
+                tokio::spawn(corral_worker::run(
+                    cfg,
+                    stop_workers.clone().cancelled_owned(),
+                ))
             })
             .collect();
         let mut stack = LocalStack {
             endpoint,
             router,
+            stop_workers,
             stop_roles,
             stop_archiver,
             coordinator,
@@ -171,9 +179,13 @@ impl LocalStack {
             progress,
         };
         let n = options.workers.len() as u32;
-        within(20, "workers registering with the coordinator", stack.progress.wait_for(|p| p.workers >= n))
-            .await
-            .unwrap();
+        within(
+            20,
+            "workers registering with the coordinator",
+            stack.progress.wait_for(|p| p.workers >= n),
+        )
+        .await
+        .unwrap();
         stack
     }
 
@@ -184,23 +196,33 @@ impl LocalStack {
 
     /// Waits until at least `n` episodes are committed and counted.
     pub async fn wait_committed(&mut self, n: u32, secs: u64) -> Progress {
-        within(secs, &format!("{n} episodes committed"), self.progress.wait_for(|p| p.total_committed() >= n))
-            .await
-            .unwrap()
-            .clone()
+        within(
+            secs,
+            &format!("{n} episodes committed"),
+            self.progress.wait_for(|p| p.total_committed() >= n),
+        )
+        .await
+        .unwrap()
+        .clone()
     }
 
-    /// Stops coordinator and workers, then the archiver; returns what they reported.
+    /// Stops the workers (they deliver and report what they hold), the coordinator, then the
+    /// archiver; returns what they reported.
     pub async fn stop(self) -> StackReport {
-        self.stop_roles.cancel();
-        let progress = self.coordinator.await.unwrap().unwrap();
+        self.stop_workers.cancel();
         let mut workers = Vec::new();
         for w in self.workers {
             workers.push(w.await.unwrap().unwrap());
         }
+        self.stop_roles.cancel();
+        let progress = self.coordinator.await.unwrap().unwrap();
         self.stop_archiver.cancel();
         let archiver = self.archiver.await.unwrap().unwrap();
         self.router.close().await;
-        StackReport { progress, workers, archiver }
+        StackReport {
+            progress,
+            workers,
+            archiver,
+        }
     }
 }

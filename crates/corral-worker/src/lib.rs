@@ -26,10 +26,10 @@ use std::collections::HashMap;
 use std::future::Future;
 use std::time::Duration;
 
-use corral_bus::{keys, Bus, BusConfig};
+use corral_bus::{Bus, BusConfig, keys};
+use corral_wire::Message;
 use corral_wire::coordinator_to_worker::{OpenSession, OpenSessionReply};
 use corral_wire::worker_to_coordinator::WorkerHello;
-use corral_wire::Message;
 use tokio::sync::mpsc;
 use tokio_util::sync::CancellationToken;
 
@@ -101,10 +101,12 @@ pub async fn run(
 
     let cancel = CancellationToken::new();
     let (upload_tx, upload_rx) = mpsc::channel(UPLOAD_QUEUE_EPISODES);
+    let stats = std::sync::Arc::new(uploader::UploadStats::default());
     let uploader = tokio::spawn(uploader::run(
         bus.clone(),
         upload_rx,
         config.commit_timeout,
+        stats.clone(),
     ));
     let (done_tx, mut done_rx) = mpsc::channel::<String>(64);
     let hello_task = tokio::spawn(announce(bus.clone(), config.clone(), cancel.clone()));
@@ -121,32 +123,39 @@ pub async fn run(
                 let Some(request) = request else { break };
                 let reply = match &request.message {
                     Message::OpenSession(open) => {
-                        let reply = open_session(&config, open, &sessions);
-                        match reply {
+                        match open_session(&config, open, &sessions) {
                             Ok(spec) => {
                                 let session_cancel = cancel.child_token();
                                 let id = open.assignment.session_id.clone();
-                                sessions.insert(id.clone(), session_cancel.clone());
-                                report.sessions += 1;
                                 let ctx = session::SessionContext {
                                     bus: bus.clone(),
                                     worker_id: config.worker_id.clone(),
                                     open: open.clone(),
                                     upload: upload_tx.clone(),
-                                    cancel: session_cancel,
+                                    stats: stats.clone(),
+                                    cancel: session_cancel.clone(),
                                 };
-                                let done_tx = done_tx.clone();
-                                tasks.spawn(async move {
-                                    if let Err(e) = session::run(ctx).await {
-                                        tracing::warn!(session = %id, error = %e, "session ended with an error");
+                                // Declare the session's keys before confirming, so the
+                                // operator's first control query finds them.
+                                match session::open(ctx).await {
+                                    Ok(prepared) => {
+                                        sessions.insert(id.clone(), session_cancel);
+                                        report.sessions += 1;
+                                        let done_tx = done_tx.clone();
+                                        tasks.spawn(async move {
+                                            if let Err(e) = session::run(prepared).await {
+                                                tracing::warn!(session = %id, error = %e, "session ended with an error");
+                                            }
+                                            // The worker loop may be gone at shutdown; nothing to tell then.
+                                            let _ = done_tx.send(id).await;
+                                        });
+                                        Message::OpenSessionReply(OpenSessionReply::Opened {
+                                            instruction: spec.instruction,
+                                            action_space: spec.action_space,
+                                        })
                                     }
-                                    // The worker loop may be gone at shutdown; nothing to tell then.
-                                    let _ = done_tx.send(id).await;
-                                });
-                                Message::OpenSessionReply(OpenSessionReply::Opened {
-                                    instruction: spec.instruction,
-                                    action_space: spec.action_space,
-                                })
+                                    Err(e) => Message::OpenSessionReply(OpenSessionReply::Refused { reason: e.to_string() }),
+                                }
                             }
                             Err(reason) => Message::OpenSessionReply(OpenSessionReply::Refused { reason }),
                         }
@@ -173,14 +182,16 @@ pub async fn run(
     drop(upload_tx);
     hello_task.abort();
     match tokio::time::timeout(config.drain_timeout, uploader).await {
-        Ok(Ok(stats)) => {
-            report.episodes_committed = stats.committed;
-            report.episodes_refused = stats.refused;
-            report.episodes_undelivered = stats.undelivered;
-        }
+        Ok(Ok(())) => {}
         Ok(Err(e)) => tracing::warn!(error = %e, "uploader task failed"),
-        Err(_) => tracing::warn!("episodes still undelivered after the drain timeout"),
+        Err(_) => tracing::warn!(
+            undelivered = stats.undelivered(),
+            "episodes still undelivered after the drain timeout"
+        ),
     }
+    report.episodes_committed = stats.committed.load(std::sync::atomic::Ordering::Relaxed);
+    report.episodes_refused = stats.refused.load(std::sync::atomic::Ordering::Relaxed);
+    report.episodes_undelivered = stats.undelivered();
     bus.close().await;
     Ok(report)
 }

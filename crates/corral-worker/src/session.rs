@@ -2,14 +2,14 @@
 
 use std::time::Duration;
 
-use corral_bus::{keys, Bus, Latest, Publisher, Qos, Queryable, Received, Request};
+use corral_bus::{Bus, Latest, Publisher, Qos, Queryable, Received, Request, keys};
 use corral_sim::Env;
 use corral_wire::coordinator_to_worker::OpenSession;
 use corral_wire::record::{CameraImage, EpisodeMeta, EpisodeOutcome, Step, StepTimes};
 use corral_wire::teleop_to_worker::{Action, ControlCommand};
 use corral_wire::worker_to_archiver::EpisodeRecord;
 use corral_wire::worker_to_teleop::{Observation, SessionEvent, SessionEventKind};
-use corral_wire::{unix_now_ns, Message};
+use corral_wire::{Message, unix_now_ns};
 use tokio::sync::mpsc;
 use tokio::time::MissedTickBehavior;
 use tokio_util::sync::CancellationToken;
@@ -25,6 +25,7 @@ pub(crate) struct SessionContext {
     pub worker_id: String,
     pub open: OpenSession,
     pub upload: mpsc::Sender<EpisodeRecord>,
+    pub stats: std::sync::Arc<crate::uploader::UploadStats>,
     pub cancel: CancellationToken,
 }
 
@@ -47,7 +48,12 @@ impl Rejections {
         };
         *counter += 1;
         if *counter == 1 {
-            tracing::warn!(session, kind, detail, "rejecting action (logged once per kind)");
+            tracing::warn!(
+                session,
+                kind,
+                detail,
+                "rejecting action (logged once per kind)"
+            );
         }
     }
 }
@@ -66,18 +72,45 @@ enum EpisodeEnd {
     Aborted { reason: String, steps: u32 },
 }
 
+/// A session whose bus declarations are in place: once this exists, the operator can reach
+/// it, so the worker only confirms `OpenSession` after [`open`] succeeded.
+pub(crate) struct Prepared {
+    ctx: SessionContext,
+    env: Box<dyn Env>,
+    ch: Channels,
+}
+
+/// Builds the simulator and declares the session's keys.
+pub(crate) async fn open(ctx: SessionContext) -> Result<Prepared, WorkerError> {
+    let sid = ctx.open.assignment.session_id.clone();
+    let env = corral_sim::make_env(&ctx.open.assignment.task_id)?;
+    let ch = Channels {
+        actions: ctx
+            .bus
+            .subscribe_latest(&keys::session_action(&sid))
+            .await?,
+        control: ctx.bus.queryable(&keys::session_control(&sid), 8).await?,
+        obs: ctx
+            .bus
+            .publisher(&keys::session_obs(&sid), Qos::Teleop)
+            .await?,
+        events: ctx
+            .bus
+            .publisher(&keys::session_event(&sid), Qos::Reliable)
+            .await?,
+    };
+    Ok(Prepared { ctx, env, ch })
+}
+
 /// Runs a session until its episode limit, the operator ending it, or cancellation.
-pub(crate) async fn run(ctx: SessionContext) -> Result<(), WorkerError> {
+pub(crate) async fn run(prepared: Prepared) -> Result<(), WorkerError> {
+    let Prepared {
+        ctx,
+        mut env,
+        mut ch,
+    } = prepared;
     let a = &ctx.open.assignment;
     let sid = a.session_id.clone();
-    let mut env = corral_sim::make_env(&a.task_id)?;
-    let ch = Channels {
-        actions: ctx.bus.subscribe_latest(&keys::session_action(&sid)).await?,
-        control: ctx.bus.queryable(&keys::session_control(&sid), 8).await?,
-        obs: ctx.bus.publisher(&keys::session_obs(&sid), Qos::Teleop).await?,
-        events: ctx.bus.publisher(&keys::session_event(&sid), Qos::Reliable).await?,
-    };
-    let mut ch = ch;
     tracing::info!(session = %sid, operator = %a.operator_id, task = %a.task_id, "session open");
     let mut rejections = Rejections::default();
     let mut last_seq: Option<u64> = None;
@@ -125,6 +158,9 @@ pub(crate) async fn run(ctx: SessionContext) -> Result<(), WorkerError> {
                 if ctx.upload.send(*record).await.is_err() {
                     break "worker shutting down".to_string();
                 }
+                ctx.stats
+                    .queued
+                    .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
             }
             EpisodeEnd::Aborted { reason, steps } => {
                 tracing::info!(session = %sid, reason = %reason, steps, "episode aborted, not recorded");
@@ -153,7 +189,10 @@ pub(crate) async fn run(ctx: SessionContext) -> Result<(), WorkerError> {
 fn command_of(request: &Request, sid: &str) -> Result<ControlCommand, String> {
     match &request.message {
         Message::SessionControl(c) if c.session_id == sid => Ok(c.command.clone()),
-        Message::SessionControl(c) => Err(format!("control for session `{}` sent to `{sid}`", c.session_id)),
+        Message::SessionControl(c) => Err(format!(
+            "control for session `{}` sent to `{sid}`",
+            c.session_id
+        )),
         other => Err(format!("session control does not accept {}", other.kind())),
     }
 }
@@ -272,19 +311,19 @@ async fn run_episode(
     let mut image = render(env);
     let started_at_ns = unix_now_ns();
     let mut last_obs = Observation {
-            session_id: sid.to_string(),
-            episode_id: episode_id.clone(),
-            step: 0,
-            last_action_seq: None,
-            episode_time_s: start.sim_time_s,
-            worker_wall_ns: started_at_ns,
-            state: start.state.clone(),
-            gripper: start.gripper,
-            image: image.clone(),
-            reward: 0.0,
-            success: false,
-            done: false,
-        };
+        session_id: sid.to_string(),
+        episode_id: episode_id.clone(),
+        step: 0,
+        last_action_seq: None,
+        episode_time_s: start.sim_time_s,
+        worker_wall_ns: started_at_ns,
+        state: start.state.clone(),
+        gripper: start.gripper,
+        image: image.clone(),
+        reward: 0.0,
+        success: false,
+        done: false,
+    };
     publish_obs(&ch.obs, last_obs.clone()).await;
 
     // Actions still in the slot from the previous episode carry its id and are rejected by
@@ -365,18 +404,30 @@ async fn run_episode(
                 continue;
             }
             Wake::Action(Some(received)) => {
-                match accept(received, sid, &episode_id, &spec.action_space, last_seq, rejections) {
+                match accept(
+                    received,
+                    sid,
+                    &episode_id,
+                    &spec.action_space,
+                    last_seq,
+                    rejections,
+                ) {
                     Some(c) => current = Some(c),
                     None => continue, // lockstep: only an accepted action advances the clock
                 }
             }
             Wake::Tick => {
-                if let Some(received) = ch.actions.take() {
-                    if let Some(c) =
-                        accept(received, sid, &episode_id, &spec.action_space, last_seq, rejections)
-                    {
-                        current = Some(c);
-                    }
+                if let Some(received) = ch.actions.take()
+                    && let Some(c) = accept(
+                        received,
+                        sid,
+                        &episode_id,
+                        &spec.action_space,
+                        last_seq,
+                        rejections,
+                    )
+                {
+                    current = Some(c);
                 }
             }
         }
@@ -389,19 +440,19 @@ async fn run_episode(
         let done = result.terminated || result.truncated;
         let step_index = steps.len() as u32;
         last_obs = Observation {
-                session_id: sid.to_string(),
-                episode_id: episode_id.clone(),
-                step: step_index + 1,
-                last_action_seq: current.as_ref().map(|c| c.action.seq),
-                episode_time_s: result.observed.sim_time_s,
-                worker_wall_ns: wall,
-                state: result.observed.state.clone(),
-                gripper: result.observed.gripper,
-                image: next_image.clone(),
-                reward: result.reward,
-                success: result.success,
-                done,
-            };
+            session_id: sid.to_string(),
+            episode_id: episode_id.clone(),
+            step: step_index + 1,
+            last_action_seq: current.as_ref().map(|c| c.action.seq),
+            episode_time_s: result.observed.sim_time_s,
+            worker_wall_ns: wall,
+            state: result.observed.state.clone(),
+            gripper: result.observed.gripper,
+            image: next_image.clone(),
+            reward: result.reward,
+            success: result.success,
+            done,
+        };
         publish_obs(&ch.obs, last_obs.clone()).await;
         steps.push(Step {
             episode_id: episode_id.clone(),
