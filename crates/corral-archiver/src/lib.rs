@@ -227,8 +227,16 @@ fn writer_thread(mut writer: DatasetWriter, jobs: std_mpsc::Receiver<Job>) {
     while let Ok(job) = jobs.recv() {
         match job {
             Job::Commit(record, reply) => {
+                let started = std::time::Instant::now();
+                let result = writer.commit(&record);
+                tracing::debug!(
+                    episode = %record.meta.episode_id,
+                    steps = record.steps.len(),
+                    micros = started.elapsed().as_micros() as u64,
+                    "commit"
+                );
                 // The receiver only goes away if the archiver is stopping; the commit stands.
-                let _ = reply.send(writer.commit(&record));
+                let _ = reply.send(result);
             }
             Job::Finish(reply) => {
                 let _ = reply.send(writer.finish());

@@ -170,8 +170,9 @@ pub enum BenchWhich {
         /// Round trips to measure for each.
         #[arg(long, default_value_t = 2000)]
         samples: usize,
-        /// Task whose observations set the payload size.
-        #[arg(long, default_value = "pendulum-swingup")]
-        task: String,
+        /// Task to drive (its observations set the payload size); repeatable. Default: every
+        /// task, one after the other.
+        #[arg(long = "task")]
+        tasks: Vec<String>,
     },
 }

@@ -14,9 +14,23 @@ use tokio_util::sync::CancellationToken;
 
 use crate::args::{BenchArgs, BenchWhich};
 
+/// Steps at the start of an episode reported apart: the previous episode is being delivered to
+/// the archiver then, on the same two cores.
+const EPISODE_START_STEPS: u32 = 5;
+
 pub async fn run(args: BenchArgs) -> anyhow::Result<()> {
     match args.which {
-        BenchWhich::Rtt { samples, task } => rtt(samples, &task).await,
+        BenchWhich::Rtt { samples, tasks } => {
+            let tasks: Vec<String> = if tasks.is_empty() {
+                corral_sim::tasks().iter().map(|t| t.to_string()).collect()
+            } else {
+                tasks
+            };
+            for task in &tasks {
+                rtt(samples, task).await?;
+            }
+            Ok(())
+        }
     }
 }
 
@@ -118,6 +132,7 @@ async fn rtt(samples: usize, task: &str) -> anyhow::Result<()> {
     // Episodes end early when the task succeeds: keep collecting until there are enough
     // round trips.
     let mut corral = Vec::new();
+    let mut steps = Vec::new();
     while corral.len() < samples + warmup {
         let mut bcfg = BotConfig::new("bench", "bench", client());
         bcfg.episodes = Some(4);
@@ -125,6 +140,7 @@ async fn rtt(samples: usize, task: &str) -> anyhow::Result<()> {
             .await
             .context("bench operator")?;
         corral.extend(report.rtt);
+        steps.extend(report.rtt_steps);
     }
     // The worker first: it reports its last episodes to the coordinator before that stops.
     stop_worker.cancel();
@@ -137,6 +153,14 @@ async fn rtt(samples: usize, task: &str) -> anyhow::Result<()> {
 
     // The first round trips in time order are the warm-up, as for raw Zenoh.
     corral.drain(..warmup);
+    steps.drain(..warmup);
+    let mut by_phase: [Vec<Duration>; 2] = [Vec::new(), Vec::new()];
+    for (d, s) in corral.iter().zip(&steps).take(samples) {
+        by_phase[usize::from(*s > EPISODE_START_STEPS)].push(*d);
+    }
+    for v in &mut by_phase {
+        v.sort();
+    }
     corral.truncate(samples);
     raw.truncate(samples);
     corral.sort();
@@ -168,6 +192,15 @@ async fn rtt(samples: usize, task: &str) -> anyhow::Result<()> {
         "ratio corral/raw: p50 {:.2}× (target ≤ 1.5×), p99 {:.2}× (target ≤ 2×)",
         c50 / r50,
         c99 / r99
+    );
+    println!(
+        "  corral by phase: first {EPISODE_START_STEPS} steps of an episode p50 {:.0} p99 {:.0} µs (n {}); later steps p50 {:.0} p99 {:.0} µs (n {})",
+        stat(&by_phase[0], 50.0),
+        stat(&by_phase[0], 99.0),
+        by_phase[0].len(),
+        stat(&by_phase[1], 50.0),
+        stat(&by_phase[1], 99.0),
+        by_phase[1].len(),
     );
     Ok(())
 }

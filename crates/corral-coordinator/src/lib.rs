@@ -207,8 +207,10 @@ pub async fn run(
             Some(presence) = workers_alive.recv() => {
                 if let Presence::Left(key) = presence {
                     let worker = keys::last_chunk(&key).to_string();
-                    tracing::warn!(worker = %worker, "worker left");
-                    state.worker_left(&worker);
+                    match state.worker_left(&worker) {
+                        0 => tracing::info!(worker = %worker, "worker left"),
+                        n => tracing::warn!(worker = %worker, sessions = n, "worker left with sessions open; they are lost"),
+                    }
                     publish(&state);
                 }
             }

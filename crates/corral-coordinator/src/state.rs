@@ -231,10 +231,13 @@ impl State {
         w.sessions.extend(hello.active_sessions.iter().cloned());
     }
 
-    /// A worker disappeared: its sessions are gone, their reservations released.
-    pub(crate) fn worker_left(&mut self, worker_id: &str) {
+    /// A worker disappeared: its sessions are gone, their reservations released. Returns how
+    /// many sessions were open on it.
+    pub(crate) fn worker_left(&mut self, worker_id: &str) -> usize {
         self.workers.remove(worker_id);
+        let before = self.sessions.len();
         self.sessions.retain(|_, s| s.worker_id != worker_id);
+        before - self.sessions.len()
     }
 
     /// Counts a committed episode once, whatever the number of reports.

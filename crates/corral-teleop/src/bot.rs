@@ -78,6 +78,8 @@ pub struct BotReport {
     /// this is the teleop round trip itself; in real time it includes the wait for the
     /// worker's next control tick.
     pub rtt: Vec<Duration>,
+    /// For each entry of `rtt`, the episode step it was measured at (the observation's step).
+    pub rtt_steps: Vec<u32>,
     /// Whether the sessions ran in lockstep.
     pub lockstep: bool,
     /// Why the bot stopped.
@@ -265,6 +267,7 @@ async fn drive_episode(
                     && applied >= sent_seq
                 {
                     report.rtt.push(at.elapsed());
+                    report.rtt_steps.push(obs.step);
                     in_flight = None;
                 }
                 if obs.done {

@@ -102,8 +102,11 @@ pub async fn run(
     let cancel = CancellationToken::new();
     let (upload_tx, upload_rx) = mpsc::channel(UPLOAD_QUEUE_EPISODES);
     let stats = std::sync::Arc::new(uploader::UploadStats::default());
+    // Episodes travel on a session (and so a connection) of their own: a large episode never
+    // queues in front of an observation on the teleop connection.
+    let archive_bus = Bus::open(&config.bus).await?;
     let uploader = tokio::spawn(uploader::run(
-        bus.clone(),
+        archive_bus.clone(),
         upload_rx,
         config.commit_timeout,
         stats.clone(),
@@ -192,6 +195,7 @@ pub async fn run(
     report.episodes_committed = stats.committed.load(std::sync::atomic::Ordering::Relaxed);
     report.episodes_refused = stats.refused.load(std::sync::atomic::Ordering::Relaxed);
     report.episodes_undelivered = stats.undelivered();
+    archive_bus.close().await;
     bus.close().await;
     Ok(report)
 }
