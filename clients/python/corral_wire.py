@@ -53,6 +53,8 @@ MESSAGE_TAGS = {
     "EpisodeReport": 12,
     "Ack": 13,
     "Refused": 14,
+    "StatusRequest": 15,
+    "Status": 16,
 }
 MESSAGE_NAMES = {tag: name for name, tag in MESSAGE_TAGS.items()}
 
@@ -63,7 +65,14 @@ ACTION_KINDS = ["JointEfforts", "JointPositions", "EndEffectorDelta", "Gripper",
 CONTROL_COMMANDS = ["StartEpisode", "Discard", "EndSession"]
 EPISODE_OUTCOMES = ["Success", "Failure", "Truncated", "Aborted"]
 IMAGE_ENCODINGS = ["PngRgb8", "PngDepthMm16", "RawRgb8"]
-SESSION_EVENT_KINDS = ["EpisodeStarted", "EpisodeEnded", "Warning", "SessionClosed"]
+SESSION_EVENT_KINDS = [
+    "EpisodeStarted",
+    "EpisodeEnded",
+    "Warning",
+    "SessionClosed",
+    "Reassigned",
+    "Limits",
+]
 JOIN_REPLIES = ["Assigned", "Refused", "NoWork"]
 
 _U16 = struct.Struct("<H")
@@ -371,8 +380,13 @@ def _session_event(r):
         }
     elif kind == "Warning":
         content = {"message": r.string()}
-    else:  # SessionClosed
+    elif kind == "SessionClosed":
         content = {"reason": r.string(), "episodes_recorded": r.u32()}
+    elif kind == "Reassigned":
+        # The worker died; continue in this new session (new session_id, new keys).
+        content = {"assignment": _assignment(r)}
+    else:  # Limits
+        content = {"ends_at_ns": r.u64(), "grace_s": r.f64()}
     return {"session_id": session_id, "at_ns": at_ns, "kind": {"type": kind, **content}}
 
 
@@ -501,7 +515,9 @@ def decode_observation(data):
 
 def decode_session_event(data):
     """A `SessionEvent` from corral/v1/session/{session_id}/event, as a dict whose "kind" is
-    `{"type": "EpisodeStarted" | "EpisodeEnded" | "Warning" | "SessionClosed", ...fields}`."""
+    `{"type": "EpisodeStarted" | "EpisodeEnded" | "Warning" | "SessionClosed" | "Reassigned" |
+    "Limits", ...fields}`. "Reassigned" carries the new session's "assignment" (the shape of
+    `decode_join_reply`'s "value"); "Limits" carries "ends_at_ns" and "grace_s"."""
     return _expect(data, "SessionEvent")
 
 

@@ -165,6 +165,14 @@ DECODED = {
         "SessionEvent",
         _event({"type": "SessionClosed", "reason": "operator ended the session", "episodes_recorded": 2}),
     ),
+    "session-event-reassigned": (
+        "SessionEvent",
+        _event({"type": "Reassigned", "assignment": {**PENDULUM, "session_id": "s3", "worker_id": "w2"}}),
+    ),
+    "session-event-limits": (
+        "SessionEvent",
+        _event({"type": "Limits", "ends_at_ns": 1_700_003_600_000_000_000, "grace_s": 30.0}),
+    ),
     "join-reply-assigned": ("JoinReply", {"type": "Assigned", "value": PENDULUM}),
     "join-reply-assigned-discrete": ("JoinReply", {"type": "Assigned", "value": CARTPOLE}),
     "join-reply-refused": ("JoinReply", {"type": "Refused", "reason": "unknown operator"}),
@@ -230,8 +238,13 @@ def test_rejections():
     ack = VECTORS["ack"]
     assert _kind_of(ack + b"\x00") == "TrailingBytes"
     assert _kind_of(b"\x02\x00" + ack[2:]) == "UnknownVersion"
-    assert _kind_of(b"\x01\x00" + (15).to_bytes(4, "little")) == "Malformed"
+    assert _kind_of(b"\x01\x00" + (17).to_bytes(4, "little")) == "Malformed"
     assert _kind_of(b"\x01\x00" + (6).to_bytes(4, "little")) == "Unsupported"
+    assert _kind_of(b"\x01\x00" + (16).to_bytes(4, "little")) == "Unsupported"  # Status
+    # SessionEventKind tag 6 does not exist (5, Limits, is the last).
+    event = bytearray(VECTORS["session-event-limits"][:28])
+    event[24:28] = (6).to_bytes(4, "little")
+    assert _kind_of(bytes(event)) == "Malformed"
     # NoWork { retry } with a bool of 2.
     no_work = bytearray(VECTORS["join-reply-no-work"])
     no_work[-1] = 2

@@ -270,3 +270,172 @@ async fn invalid_and_stale_actions_never_reach_physics() {
         "a discarded take is not archived"
     );
 }
+
+/// The worker enforces a session's time limits on its own: it announces them, warns before
+/// the end, lets the running episode go on through the grace period, then cuts it (never
+/// archived), closes the session and stops taking its actions; a new episode after the limit is
+/// refused.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_worker_enforces_session_time_limits_itself() {
+    use corral_wire::coordinator_to_worker::{OpenSession, OpenSessionReply, SessionLimits};
+    use corral_wire::record::{ActionKind, ActionSpace, EpisodeOutcome};
+    use corral_wire::teleop_to_coordinator::Assignment;
+
+    let tmp = tempfile::tempdir().unwrap();
+    let stack = LocalStack::start(StackOptions::new(tmp.path())).await;
+    let bus = Bus::open(&stack.client()).await.unwrap();
+    let t = std::time::Duration::from_secs(5);
+    let open = |sid: &str, ends_in_ms: u64, grace_s: f64| {
+        let now = corral_wire::unix_now_ns();
+        Message::OpenSession(OpenSession {
+            assignment: Assignment {
+                session_id: sid.into(),
+                operator_id: "alice".into(),
+                worker_id: "w1".into(),
+                task_id: "pendulum-swingup".into(),
+                embodiment: "pendulum".into(),
+                instruction: String::new(),
+                control_rate_hz: 20.0,
+                max_episodes: 5,
+                action_space: ActionSpace {
+                    kind: ActionKind::JointEfforts,
+                    low: vec![],
+                    high: vec![],
+                    names: vec![],
+                },
+                lockstep: false,
+            },
+            proficiency: "better".into(),
+            seed_base: 7,
+            limits: SessionLimits {
+                ends_at_ns: now + ends_in_ms * 1_000_000,
+                grace_s,
+                warn_at_ns: now + ends_in_ms * 1_000_000 / 2,
+            },
+        })
+    };
+    let start = |sid: &str| {
+        Message::SessionControl(SessionControl {
+            session_id: sid.into(),
+            operator_id: "alice".into(),
+            command: ControlCommand::StartEpisode,
+        })
+    };
+
+    // 1. An episode running at the limit is cut when the grace period is over. The pendulum
+    //    episode with no actions would run 10 s; the limit is 1.2 s + 0.6 s grace.
+    let sid = "limit-test-1";
+    let mut events = bus
+        .subscribe_queue(&keys::session_event(sid), 64)
+        .await
+        .unwrap();
+    let r = bus
+        .query(&keys::worker_control("w1"), &open(sid, 1200, 0.6), t)
+        .await
+        .unwrap();
+    assert!(
+        matches!(
+            r,
+            Message::OpenSessionReply(OpenSessionReply::Opened { .. })
+        ),
+        "{r:?}"
+    );
+    assert_eq!(
+        bus.query(&keys::session_control(sid), &start(sid), t)
+            .await
+            .unwrap(),
+        Message::Ack
+    );
+    let started = std::time::Instant::now();
+    let mut kinds = Vec::new();
+    loop {
+        let ev = within(10, "session events", events.recv()).await.unwrap();
+        let Message::SessionEvent(e) = ev.message else {
+            continue;
+        };
+        let closed = matches!(e.kind, SessionEventKind::SessionClosed { .. });
+        kinds.push(e.kind);
+        if closed {
+            break;
+        }
+    }
+    let took = started.elapsed();
+    assert!(
+        matches!(kinds[0], SessionEventKind::Limits { .. }),
+        "{kinds:?}"
+    );
+    assert!(
+        kinds
+            .iter()
+            .any(|k| matches!(k, SessionEventKind::Warning { .. })),
+        "{kinds:?}"
+    );
+    assert!(
+        kinds.iter().any(|k| matches!(
+            k,
+            SessionEventKind::EpisodeEnded {
+                outcome: EpisodeOutcome::Aborted,
+                ..
+            }
+        )),
+        "{kinds:?}"
+    );
+    let Some(SessionEventKind::SessionClosed {
+        reason,
+        episodes_recorded,
+    }) = kinds.last()
+    else {
+        panic!()
+    };
+    assert!(reason.contains("grace"), "{reason}");
+    assert_eq!(*episodes_recorded, 0);
+    assert!(
+        took >= std::time::Duration::from_millis(1700) && took < std::time::Duration::from_secs(5),
+        "{took:?}"
+    );
+    // The session is gone: its control key no longer answers.
+    assert!(
+        bus.query(
+            &keys::session_control(sid),
+            &start(sid),
+            std::time::Duration::from_millis(500)
+        )
+        .await
+        .is_err()
+    );
+
+    // 2. After the limit, no new episode starts.
+    let sid = "limit-test-2";
+    let mut events = bus
+        .subscribe_queue(&keys::session_event(sid), 64)
+        .await
+        .unwrap();
+    let r = bus
+        .query(&keys::worker_control("w1"), &open(sid, 300, 0.0), t)
+        .await
+        .unwrap();
+    assert!(
+        matches!(
+            r,
+            Message::OpenSessionReply(OpenSessionReply::Opened { .. })
+        ),
+        "{r:?}"
+    );
+    loop {
+        let ev = within(10, "session close at its limit", events.recv())
+            .await
+            .unwrap();
+        if let Message::SessionEvent(e) = ev.message
+            && let SessionEventKind::SessionClosed { reason, .. } = e.kind
+        {
+            assert!(reason.contains("time limit"), "{reason}");
+            break;
+        }
+    }
+    bus.close().await;
+    let report = within(30, "stack stop", stack.stop()).await;
+    assert_eq!(
+        report.archiver.committed, 0,
+        "a cut episode is never archived"
+    );
+}

@@ -9,5 +9,6 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod checks;
+mod faults;
 mod inprocess;
 mod multiprocess;

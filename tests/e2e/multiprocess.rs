@@ -10,16 +10,16 @@ use std::time::{Duration, Instant};
 
 use crate::checks::{Expect, check_dataset};
 
-const BIN: &str = env!("CARGO_BIN_EXE_corral");
+pub(crate) const BIN: &str = env!("CARGO_BIN_EXE_corral");
 
 /// A child process that is killed if the test fails before stopping it.
-struct Proc {
-    name: &'static str,
+pub(crate) struct Proc {
+    pub(crate) name: &'static str,
     child: Child,
 }
 
 impl Proc {
-    fn start(name: &'static str, args: &[&str], log_dir: &Path) -> Proc {
+    pub(crate) fn start(name: &'static str, args: &[&str], log_dir: &Path) -> Proc {
         let log = std::fs::File::create(log_dir.join(format!("{name}.log"))).unwrap();
         let child = Command::new(BIN)
             .args(args)
@@ -31,8 +31,12 @@ impl Proc {
         Proc { name, child }
     }
 
+    pub(crate) fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
     /// SIGTERM, then wait for a clean exit.
-    fn stop(mut self, within: Duration) -> std::process::ExitStatus {
+    pub(crate) fn stop(mut self, within: Duration) -> std::process::ExitStatus {
         let status = Command::new("kill")
             .args(["-TERM", &self.child.id().to_string()])
             .status()
@@ -41,7 +45,7 @@ impl Proc {
         self.wait(within)
     }
 
-    fn wait(&mut self, within: Duration) -> std::process::ExitStatus {
+    pub(crate) fn wait(&mut self, within: Duration) -> std::process::ExitStatus {
         let deadline = Instant::now() + within;
         loop {
             if let Some(status) = self.child.try_wait().unwrap() {
@@ -64,7 +68,7 @@ impl Drop for Proc {
     }
 }
 
-fn log_of(dir: &Path, name: &str) -> String {
+pub(crate) fn log_of(dir: &Path, name: &str) -> String {
     std::fs::read_to_string(dir.join(format!("{name}.log"))).unwrap_or_default()
 }
 

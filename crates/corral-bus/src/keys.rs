@@ -10,6 +10,8 @@ pub const COORDINATOR_JOIN: &str = "corral/v1/coordinator/join";
 pub const COORDINATOR_WORKER: &str = "corral/v1/coordinator/worker";
 /// Query: worker → coordinator, `EpisodeReport` → `Ack`.
 pub const COORDINATOR_EPISODE: &str = "corral/v1/coordinator/episode";
+/// Query: any client → coordinator, `StatusRequest` → `Status`.
+pub const COORDINATOR_STATUS: &str = "corral/v1/coordinator/status";
 /// Query: worker → archiver, `EpisodeRecord` → `CommitReply`.
 pub const ARCHIVER_COMMIT: &str = "corral/v1/archiver/commit";
 

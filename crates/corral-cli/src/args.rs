@@ -38,6 +38,8 @@ pub enum Command {
     Dataset(DatasetCommand),
     /// Benchmarks.
     Bench(BenchArgs),
+    /// Ask the coordinator how collection stands: operators, plan progress, workers and load.
+    Status(StatusArgs),
 }
 
 /// How a role joins the bus; every flag overrides the config file's `[bus]`.
@@ -146,6 +148,18 @@ pub struct TeleopArgs {
     /// Stop after this many episodes.
     #[arg(long)]
     pub episodes: Option<u32>,
+}
+
+#[derive(Debug, Args)]
+pub struct StatusArgs {
+    #[command(flatten)]
+    pub bus: BusArgs,
+    /// Print the status as JSON (for scripts) instead of tables.
+    #[arg(long)]
+    pub json: bool,
+    /// How long to wait for the coordinator's answer, seconds.
+    #[arg(long, default_value_t = 5)]
+    pub timeout_s: u64,
 }
 
 #[derive(Debug, Subcommand)]

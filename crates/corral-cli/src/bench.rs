@@ -108,18 +108,17 @@ async fn rtt(samples: usize, task: &str) -> anyhow::Result<()> {
         corral_archiver::ArchiverConfig::new(client(), dir.clone()),
         stop.clone().cancelled_owned(),
     ));
+    let mut ccfg = CoordinatorConfig::new(
+        client(),
+        vec![OperatorEntry::with_token("bench", "bench", "better")?],
+        plan,
+    );
+    ccfg.episodes_per_session = 4;
+    ccfg.lockstep = true;
+    // The benchmark re-joins for as long as it needs samples: no fatigue limits.
+    ccfg.limits = corral_coordinator::LimitsConfig::UNLIMITED;
     let coordinator = tokio::spawn(corral_coordinator::run(
-        CoordinatorConfig {
-            bus: client(),
-            operators: vec![OperatorEntry {
-                id: "bench".into(),
-                token: "bench".into(),
-                proficiency: "better".into(),
-            }],
-            plan,
-            episodes_per_session: 4,
-            lockstep: true,
-        },
+        ccfg,
         stop.clone().cancelled_owned(),
         None,
     ));

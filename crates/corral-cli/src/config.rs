@@ -1,11 +1,12 @@
 //! The config file and the resolution of arguments + file into each role's validated config.
 //! Precedence: command-line flag, then config file, then built-in default.
 
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use corral_bus::{BusConfig, Mode};
-use corral_coordinator::{CoordinatorConfig, OperatorEntry, Plan};
+use corral_coordinator::{CoordinatorConfig, LimitsConfig, OperatorEntry, Plan, SimplePlan};
 use serde::Deserialize;
 
 use crate::args::{ArchiverArgs, BusArgs, CoordinatorArgs, RouterArgs, TeleopArgs, WorkerArgs};
@@ -24,6 +25,9 @@ pub struct FileConfig {
     pub worker: WorkerSection,
     pub archiver: ArchiverSection,
     pub teleop: TeleopSection,
+    /// Directory of the file, against which relative paths in it are resolved.
+    #[serde(skip)]
+    pub dir: Option<PathBuf>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -32,7 +36,18 @@ pub struct CoordinatorSection {
     pub episodes_per_session: Option<u32>,
     pub lockstep: Option<bool>,
     pub operators: Vec<OperatorEntry>,
-    pub plan: Option<Plan>,
+    /// The simple inline plan (`[[coordinator.plan.tasks]]`: committed episodes, no diversity
+    /// rules).
+    pub plan: Option<SimplePlan>,
+    /// A plan file (see `config/plan.toml`), relative to this config file.
+    pub plan_file: Option<PathBuf>,
+    /// SQLite file of the coordinator's durable state, relative to this config file. Default:
+    /// in memory (counts are lost when the coordinator stops).
+    pub state_path: Option<PathBuf>,
+    /// Address of the read-only status dashboard, e.g. `127.0.0.1:8080`. Default: none.
+    pub dashboard: Option<SocketAddr>,
+    /// Session limits.
+    pub limits: Option<LimitsConfig>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -66,7 +81,10 @@ impl FileConfig {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("while reading config file {}", path.display()))?;
         // toml's error names the line and column.
-        toml::from_str(&text).with_context(|| format!("in config file {}", path.display()))
+        let mut file: FileConfig =
+            toml::from_str(&text).with_context(|| format!("in config file {}", path.display()))?;
+        file.dir = path.parent().map(Path::to_path_buf);
+        Ok(file)
     }
 }
 
@@ -120,20 +138,38 @@ pub fn router_bus(args: &RouterArgs, file: &FileConfig) -> anyhow::Result<BusCon
     Ok(cfg)
 }
 
+impl FileConfig {
+    /// `path` as written in the file: relative paths are relative to the file.
+    fn resolve(&self, path: &Path) -> PathBuf {
+        match &self.dir {
+            Some(dir) if path.is_relative() => dir.join(path),
+            _ => path.to_path_buf(),
+        }
+    }
+}
+
 pub fn coordinator(args: &CoordinatorArgs, file: &FileConfig) -> anyhow::Result<CoordinatorConfig> {
     let c = &file.coordinator;
-    let Some(plan) = c.plan.clone() else {
-        bail!(
-            "the coordinator needs a plan: add [[coordinator.plan.tasks]] to the config file (see config/corral.toml)"
-        );
+    let plan = match (&c.plan_file, &c.plan) {
+        (Some(path), None) => Plan::load(&file.resolve(path))?,
+        (None, Some(inline)) => Plan::from(inline.clone()),
+        (Some(_), Some(_)) => {
+            bail!("give the coordinator either plan_file or [[coordinator.plan.tasks]], not both")
+        }
+        (None, None) => bail!(
+            "the coordinator needs a plan: set [coordinator] plan_file = \"plan.toml\" (see config/plan.toml)"
+        ),
     };
-    let cfg = CoordinatorConfig {
-        bus: bus(&args.bus, file, client_default())?,
-        operators: c.operators.clone(),
+    let mut cfg = CoordinatorConfig::new(
+        bus(&args.bus, file, client_default())?,
+        c.operators.clone(),
         plan,
-        episodes_per_session: c.episodes_per_session.unwrap_or(10),
-        lockstep: args.lockstep || c.lockstep.unwrap_or(false),
-    };
+    );
+    cfg.episodes_per_session = c.episodes_per_session.unwrap_or(10);
+    cfg.lockstep = args.lockstep || c.lockstep.unwrap_or(false);
+    cfg.limits = c.limits.unwrap_or_default();
+    cfg.state_path = c.state_path.as_deref().map(|p| file.resolve(p));
+    cfg.dashboard = c.dashboard;
     cfg.validate()?;
     Ok(cfg)
 }
@@ -210,8 +246,21 @@ mod tests {
             lockstep: false,
         };
         let cfg = coordinator(&args, &file).unwrap();
-        assert!(!cfg.plan.tasks.is_empty());
-        assert!(!cfg.operators.is_empty());
+        assert!(!cfg.plan.rows.is_empty());
+        assert_eq!(cfg.plan.count, corral_coordinator::PlanCount::Successes);
+        assert!(
+            cfg.state_path.as_ref().unwrap().is_absolute()
+                || cfg
+                    .state_path
+                    .as_ref()
+                    .unwrap()
+                    .starts_with(file.dir.as_ref().unwrap())
+        );
+        // The shipped hashes are of the shipped example tokens.
+        let alice = cfg.operators.iter().find(|o| o.id == "alice").unwrap();
+        let hash =
+            corral_coordinator::TokenHash::parse(alice.token_hash.as_ref().unwrap()).unwrap();
+        assert!(hash.verify("change-me-alice"));
     }
 
     #[test]

@@ -4,6 +4,7 @@
 mod args;
 mod bench;
 mod config;
+mod status;
 mod up;
 
 use std::process::ExitCode;
@@ -18,7 +19,7 @@ fn main() -> ExitCode {
     // `up` runs every role in one process: their per-episode logs would drown the summary.
     let quiet = matches!(
         cli.command,
-        Command::Up(_) | Command::Bench(_) | Command::Dataset(_)
+        Command::Up(_) | Command::Bench(_) | Command::Dataset(_) | Command::Status(_)
     );
     init_logging(cli.verbose, quiet);
     // Zenoh needs a multi-threaded runtime (it panics on current_thread).
@@ -124,6 +125,7 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Bench(args) => bench::run(args).await,
+        Command::Status(args) => status::run(args, &file).await,
     }
 }
 

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use corral_bus::{Bus, BusConfig};
-use corral_coordinator::{CoordinatorConfig, OperatorEntry, Plan, PlanTask, Progress};
+use corral_coordinator::{CoordinatorConfig, OperatorEntry, Plan, PlanCount, PlanRow, Progress};
 use corral_teleop::{BotConfig, BotReport, percentile};
 use tokio::sync::watch;
 use tokio_util::sync::CancellationToken;
@@ -15,6 +15,12 @@ use tokio_util::sync::CancellationToken;
 use crate::args::UpArgs;
 
 /// The plan `up` collects: `operators × episodes` spread evenly over the tasks.
+///
+/// Unlike a plan file, it counts every committed episode (successful or not: `PlanCount::Committed`)
+/// and has no diversity rules (`min_operators` 1, `max_share` 1). Each scripted operator is
+/// asked for exactly `--episodes`, so `--operators N --episodes E` must yield exactly `N × E`
+/// episodes; counting successes would need an unknown number of extra takes, and a share cap
+/// could leave some operator's quota unfillable.
 pub fn plan_for(tasks: &[String], total: u32) -> anyhow::Result<Plan> {
     if tasks.is_empty() {
         bail!("no task to collect");
@@ -27,15 +33,19 @@ pub fn plan_for(tasks: &[String], total: u32) -> anyhow::Result<Plan> {
         // The first `total % n` tasks take one more.
         let target = total / n + u32::from((i as u32) < total % n);
         if target > 0 {
-            out.push(PlanTask {
-                task_id: spec.task_id.clone(),
-                embodiment: spec.embodiment.clone(),
-                target_episodes: target,
-                control_rate_hz: spec.control_rate_hz,
-            });
+            out.push(PlanRow::simple(
+                &spec.task_id,
+                &spec.embodiment,
+                target,
+                spec.control_rate_hz,
+            ));
         }
     }
-    Ok(Plan { tasks: out })
+    Ok(Plan {
+        count: PlanCount::Committed,
+        rows: out,
+        origin: "corral up".into(),
+    })
 }
 
 pub async fn run(args: UpArgs) -> anyhow::Result<()> {
@@ -70,6 +80,7 @@ pub async fn run(args: UpArgs) -> anyhow::Result<()> {
 
     // Roles stop in order: operators, workers (which deliver what they still hold and report it),
     // the coordinator (which counts those reports), and last the archiver.
+    let stop_bots = CancellationToken::new();
     let stop_workers = CancellationToken::new();
     let stop_roles = CancellationToken::new();
     let stop_archiver = CancellationToken::new();
@@ -79,22 +90,22 @@ pub async fn run(args: UpArgs) -> anyhow::Result<()> {
         stop_archiver.clone().cancelled_owned(),
     ));
 
-    let operators: Vec<OperatorEntry> = (0..args.operators)
-        .map(|i| OperatorEntry {
-            id: format!("op{}", i + 1),
-            token: random_token(i),
-            proficiency: ["better", "okay", "worse"][i as usize % 3].to_string(),
-        })
-        .collect();
+    // Embedded operators: a per-run token each, registered only as its salted hash.
+    let mut operators = Vec::new();
+    let mut entries = Vec::new();
+    for i in 0..args.operators {
+        let id = format!("op{}", i + 1);
+        let token = random_token(i);
+        let proficiency = ["better", "okay", "worse"][i as usize % 3];
+        entries.push(OperatorEntry::with_token(&id, &token, proficiency)?);
+        operators.push((id, token));
+    }
     let (progress_tx, mut progress_rx) = watch::channel(Progress::default());
+    let mut ccfg = CoordinatorConfig::new(client(), entries, plan.clone());
+    ccfg.episodes_per_session = args.episodes;
+    ccfg.lockstep = args.lockstep;
     let coordinator = tokio::spawn(corral_coordinator::run(
-        CoordinatorConfig {
-            bus: client(),
-            operators: operators.clone(),
-            plan: plan.clone(),
-            episodes_per_session: args.episodes,
-            lockstep: args.lockstep,
-        },
+        ccfg,
         stop_roles.clone().cancelled_owned(),
         Some(progress_tx),
     ));
@@ -110,21 +121,33 @@ pub async fn run(args: UpArgs) -> anyhow::Result<()> {
     }
 
     let mut bots = Vec::new();
-    for (i, op) in operators.iter().enumerate() {
-        let mut cfg = BotConfig::new(&op.id, &op.token, client());
+    for (i, (id, token)) in operators.iter().enumerate() {
+        let mut cfg = BotConfig::new(id, token, client());
         cfg.episodes = Some(args.episodes);
         // Operators differ as people do: skill falls off with the proficiency label.
         cfg.skill = [1.0, 0.8, 0.6][i % 3];
         cfg.seed = i as u64 + 1;
         bots.push(tokio::spawn(corral_teleop::run_bot(
             cfg,
-            stop_workers.clone().cancelled_owned(),
+            stop_bots.clone().cancelled_owned(),
         )));
     }
 
     let deadline = Duration::from_secs(args.timeout_s);
     let mut reports = Vec::new();
     let mut failures = Vec::new();
+    // Collection ends when the plan is met (the operators are stopped then), or when every
+    // operator stopped on its own and what they recorded is counted.
+    let plan_met = {
+        let mut rx = progress_rx.clone();
+        let stop_bots = stop_bots.clone();
+        tokio::spawn(async move {
+            if rx.wait_for(|p| p.plan_complete).await.is_ok() {
+                eprintln!("corral up: the plan is met");
+                stop_bots.cancel();
+            }
+        })
+    };
     let collect = async {
         for bot in bots {
             match bot.await {
@@ -140,7 +163,9 @@ pub async fn run(args: UpArgs) -> anyhow::Result<()> {
             .await;
     };
     let timed_out = tokio::time::timeout(deadline, collect).await.is_err();
+    plan_met.abort();
 
+    stop_bots.cancel();
     stop_workers.cancel();
     let mut worker_lines = Vec::new();
     for (i, w) in workers.into_iter().enumerate() {
@@ -255,7 +280,9 @@ mod tests {
             "cartpole-balance".to_string(),
         ];
         let plan = plan_for(&tasks, 7).unwrap();
-        let targets: Vec<u32> = plan.tasks.iter().map(|t| t.target_episodes).collect();
+        let targets: Vec<u32> = plan.rows.iter().map(|t| t.target).collect();
+        assert_eq!(plan.count, PlanCount::Committed);
+        plan.validate().unwrap();
         assert_eq!(targets, vec![4, 3]);
         assert!(plan_for(&["nope".to_string()], 3).is_err());
     }

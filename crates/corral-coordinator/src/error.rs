@@ -9,4 +9,51 @@ pub enum CoordinatorError {
     /// The configuration is unusable.
     #[error("invalid coordinator configuration: {0}")]
     Config(String),
+    /// The collection plan is unusable; `line` is 1-based (0 when the problem is not on one line).
+    #[error("plan {origin}, line {line}: {message}")]
+    Plan {
+        /// Where the plan came from (a path, or `<inline>`).
+        origin: String,
+        /// Line of the offending entry.
+        line: usize,
+        /// The rule broken.
+        message: String,
+    },
+    /// The plan file could not be read.
+    #[error("while reading plan file {path}: {source}")]
+    PlanRead {
+        /// The file.
+        path: std::path::PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The durable state (SQLite) failed.
+    #[error("state store {path}: while {doing}: {source}")]
+    Store {
+        /// Database file, or `:memory:`.
+        path: String,
+        /// What the coordinator was doing.
+        doing: &'static str,
+        /// SQLite's error.
+        source: rusqlite::Error,
+    },
+    /// The state store holds something this coordinator cannot use.
+    #[error("state store {path}: {message}")]
+    StoreContent {
+        /// Database file, or `:memory:`.
+        path: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// The dashboard could not listen on its address.
+    #[error("dashboard cannot listen on {addr}: {source}")]
+    Dashboard {
+        /// Configured address.
+        addr: std::net::SocketAddr,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// No randomness for a token salt.
+    #[error("the OS gave no random bytes for a token salt: {0}")]
+    Random(String),
 }

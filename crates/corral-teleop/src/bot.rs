@@ -134,7 +134,7 @@ async fn collect(bus: &Bus, config: &BotConfig, report: &mut BotReport) -> Resul
         };
         report.sessions.push(assignment.session_id.clone());
         report.lockstep = assignment.lockstep;
-        drive_session(bus, config, &assignment, &mut seq, report).await?;
+        drive_session(bus, config, assignment, &mut seq, report).await?;
     }
 }
 
@@ -173,13 +173,51 @@ async fn join(bus: &Bus, config: &BotConfig) -> Result<Option<Assignment>, Teleo
     )))
 }
 
+/// How a session ended for the bot.
+enum SessionEnd {
+    /// Closed by the worker (episode limit, time limit, operator's end) or by us.
+    Closed,
+    /// The worker died; the coordinator moved us to this new session.
+    Reassigned(Box<Assignment>),
+}
+
+/// How an episode ended for the bot.
+enum EpisodeEnd {
+    /// The worker reported its end.
+    Ended(EpisodeOutcome, u32),
+    /// The session closed under it (time limit).
+    SessionClosed,
+    /// The worker died; continue in this new session.
+    Reassigned(Box<Assignment>),
+}
+
 async fn drive_session(
+    bus: &Bus,
+    config: &BotConfig,
+    first: Assignment,
+    seq: &mut u64,
+    report: &mut BotReport,
+) -> Result<(), TeleopError> {
+    let mut current = first;
+    loop {
+        match drive_one_session(bus, config, &current, seq, report).await? {
+            SessionEnd::Closed => return Ok(()),
+            SessionEnd::Reassigned(next) => {
+                tracing::info!(from = %current.session_id, to = %next.session_id, worker = %next.worker_id, "reassigned");
+                report.sessions.push(next.session_id.clone());
+                current = *next;
+            }
+        }
+    }
+}
+
+async fn drive_one_session(
     bus: &Bus,
     config: &BotConfig,
     a: &Assignment,
     seq: &mut u64,
     report: &mut BotReport,
-) -> Result<(), TeleopError> {
+) -> Result<SessionEnd, TeleopError> {
     let sid = &a.session_id;
     // Subscribe before asking for anything, so no event can be missed.
     let mut sb = SessionBus {
@@ -190,41 +228,66 @@ async fn drive_session(
             .await?,
     };
     let mut policy = ScriptedOperator::new(&a.task_id, config.seed ^ fnv(sid), config.skill)?;
-    for _ in 0..a.max_episodes {
+    let mut started = 0u32;
+    loop {
+        if started >= a.max_episodes {
+            break;
+        }
         if config
             .episodes
             .is_some_and(|n| report.episodes.len() as u32 >= n)
         {
             control(bus, config, sid, ControlCommand::EndSession).await?;
-            return Ok(());
+            break;
         }
-        control(bus, config, sid, ControlCommand::StartEpisode).await?;
+        match control(bus, config, sid, ControlCommand::StartEpisode).await {
+            Ok(()) => {}
+            // A worker refuses new episodes once the session's time is up; it closes the
+            // session next.
+            Err(TeleopError::Protocol(reason)) if reason.contains("limit") => {
+                tracing::info!(session = %sid, reason = %reason, "no more episodes in this session");
+                break;
+            }
+            Err(e) => return Err(e),
+        }
+        started += 1;
         let episode_id = loop {
             match wait_event(&mut sb.events, config.reply_timeout).await? {
                 SessionEventKind::EpisodeStarted { episode_id, .. } => break episode_id,
                 SessionEventKind::SessionClosed { reason, .. } => {
                     tracing::info!(session = %sid, reason = %reason, "session closed");
-                    return Ok(());
+                    return Ok(SessionEnd::Closed);
+                }
+                SessionEventKind::Reassigned { assignment } => {
+                    return Ok(SessionEnd::Reassigned(Box::new(assignment)));
                 }
                 _ => {}
             }
         };
-        let (outcome, steps) =
-            drive_episode(config, a, &mut sb, &mut policy, &episode_id, seq, report).await?;
-        tracing::debug!(episode = %episode_id, ?outcome, steps, "episode done");
-        report.episodes.push(BotEpisode {
-            episode_id,
-            task_id: a.task_id.clone(),
-            outcome,
-            steps,
-        });
+        match drive_episode(config, a, &mut sb, &mut policy, &episode_id, seq, report).await? {
+            EpisodeEnd::Ended(outcome, steps) => {
+                tracing::debug!(episode = %episode_id, ?outcome, steps, "episode done");
+                if outcome != EpisodeOutcome::Aborted {
+                    report.episodes.push(BotEpisode {
+                        episode_id,
+                        task_id: a.task_id.clone(),
+                        outcome,
+                        steps,
+                    });
+                }
+            }
+            EpisodeEnd::SessionClosed => return Ok(SessionEnd::Closed),
+            EpisodeEnd::Reassigned(next) => return Ok(SessionEnd::Reassigned(next)),
+        }
     }
-    // The worker closes the session after its last episode.
+    // The worker closes the session after its last episode (or after our EndSession).
     loop {
-        if let SessionEventKind::SessionClosed { .. } =
-            wait_event(&mut sb.events, config.reply_timeout).await?
-        {
-            return Ok(());
+        match wait_event(&mut sb.events, config.reply_timeout).await? {
+            SessionEventKind::SessionClosed { .. } => return Ok(SessionEnd::Closed),
+            SessionEventKind::Reassigned { assignment } => {
+                return Ok(SessionEnd::Reassigned(Box::new(assignment)));
+            }
+            _ => {}
         }
     }
 }
@@ -237,7 +300,7 @@ async fn drive_episode(
     episode_id: &str,
     seq: &mut u64,
     report: &mut BotReport,
-) -> Result<(EpisodeOutcome, u32), TeleopError> {
+) -> Result<EpisodeEnd, TeleopError> {
     let mut in_flight: Option<(u64, Instant)> = None;
     let mut acted: Option<(u32, Instant)> = None;
     loop {
@@ -248,10 +311,17 @@ async fn drive_episode(
                 if let Message::SessionEvent(ev) = event.message {
                     match ev.kind {
                         SessionEventKind::EpisodeEnded { episode_id: ended, outcome, steps } if ended == episode_id => {
-                            return Ok((outcome, steps));
+                            return Ok(EpisodeEnd::Ended(outcome, steps));
                         }
                         SessionEventKind::SessionClosed { reason, .. } => {
-                            return Err(TeleopError::Protocol(format!("session closed mid-episode: {reason}")));
+                            tracing::info!(session = %a.session_id, reason = %reason, "session closed mid-episode");
+                            return Ok(EpisodeEnd::SessionClosed);
+                        }
+                        SessionEventKind::Reassigned { assignment } => {
+                            return Ok(EpisodeEnd::Reassigned(Box::new(assignment)));
+                        }
+                        SessionEventKind::Warning { message } => {
+                            tracing::info!(session = %a.session_id, "{message}");
                         }
                         _ => {}
                     }

@@ -20,7 +20,9 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use corral_bus::{Bus, BusConfig};
-use corral_coordinator::{CoordinatorConfig, OperatorEntry, Plan, PlanTask, Progress};
+use corral_coordinator::{
+    CoordinatorConfig, LimitsConfig, OperatorEntry, Plan, PlanTask, Progress, SimplePlan,
+};
 use tokio::sync::watch;
 use tokio::task::JoinHandle;
 use tokio_util::sync::CancellationToken;
@@ -46,8 +48,15 @@ pub struct StackOptions {
     pub out: PathBuf,
     /// Registered operators `(id, token, proficiency)`.
     pub operators: Vec<(String, String, String)>,
-    /// Plan lines `(task, embodiment, target, rate)`.
+    /// Plan lines `(task, embodiment, target, rate)`: the simple form, which counts every
+    /// committed episode and has no diversity rules.
     pub plan: Vec<(String, String, u32, f64)>,
+    /// A full plan (targets of successes, diversity rules); replaces `plan` when set.
+    pub full_plan: Option<Plan>,
+    /// Coordinator session limits.
+    pub limits: LimitsConfig,
+    /// Coordinator state file; `None`: in memory.
+    pub state_path: Option<PathBuf>,
     /// Episodes per session.
     pub episodes_per_session: u32,
     /// Lockstep sessions.
@@ -72,6 +81,9 @@ impl StackOptions {
                 ("pendulum-swingup".into(), "pendulum".into(), 2, 20.0),
                 ("cartpole-balance".into(), "cartpole".into(), 2, 50.0),
             ],
+            full_plan: None,
+            limits: LimitsConfig::default(),
+            state_path: None,
             episodes_per_session: 2,
             lockstep: true,
             workers: vec!["w1".into()],
@@ -124,18 +136,15 @@ impl LocalStack {
             stop_archiver.clone().cancelled_owned(),
         ));
         let (tx, progress) = watch::channel(Progress::default());
-        let config = CoordinatorConfig {
-            bus: client.clone(),
-            operators: options
-                .operators
-                .iter()
-                .map(|(id, token, proficiency)| OperatorEntry {
-                    id: id.clone(),
-                    token: token.clone(),
-                    proficiency: proficiency.clone(),
-                })
-                .collect(),
-            plan: Plan {
+        let operators = options
+            .operators
+            .iter()
+            .map(|(id, token, proficiency)| {
+                OperatorEntry::with_token(id, token, proficiency).unwrap()
+            })
+            .collect();
+        let plan = options.full_plan.clone().unwrap_or_else(|| {
+            Plan::from(SimplePlan {
                 tasks: options
                     .plan
                     .iter()
@@ -146,10 +155,13 @@ impl LocalStack {
                         control_rate_hz: *r,
                     })
                     .collect(),
-            },
-            episodes_per_session: options.episodes_per_session,
-            lockstep: options.lockstep,
-        };
+            })
+        });
+        let mut config = CoordinatorConfig::new(client.clone(), operators, plan);
+        config.episodes_per_session = options.episodes_per_session;
+        config.lockstep = options.lockstep;
+        config.limits = options.limits;
+        config.state_path = options.state_path.clone();
         let coordinator = tokio::spawn(corral_coordinator::run(
             config,
             stop_roles.clone().cancelled_owned(),

@@ -3,6 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::WireError;
+use crate::coordinator_to_client::Status;
 use crate::coordinator_to_worker::{CloseSession, OpenSession, OpenSessionReply};
 use crate::teleop_to_coordinator::{Join, JoinReply};
 use crate::teleop_to_worker::{Action, SessionControl};
@@ -54,6 +55,10 @@ pub enum Message {
         /// Human-readable reason, shown to the user.
         reason: String,
     },
+    /// Any client → coordinator query, `corral/v1/coordinator/status`. Variant 15.
+    StatusRequest,
+    /// Coordinator's reply to [`Message::StatusRequest`]. Variant 16.
+    Status(Box<Status>),
 }
 
 impl Message {
@@ -75,6 +80,8 @@ impl Message {
             Message::EpisodeReport(_) => "EpisodeReport",
             Message::Ack => "Ack",
             Message::Refused { .. } => "Refused",
+            Message::StatusRequest => "StatusRequest",
+            Message::Status(_) => "Status",
         }
     }
 }
@@ -400,6 +407,23 @@ mod tests {
                 event(SessionEventKind::SessionClosed {
                     reason: "operator ended the session".into(),
                     episodes_recorded: 2,
+                }),
+            ),
+            (
+                "session-event-reassigned",
+                event(SessionEventKind::Reassigned {
+                    assignment: Assignment {
+                        session_id: "s3".into(),
+                        worker_id: "w2".into(),
+                        ..assignment.clone()
+                    },
+                }),
+            ),
+            (
+                "session-event-limits",
+                event(SessionEventKind::Limits {
+                    ends_at_ns: 1_700_003_600_000_000_000,
+                    grace_s: 30.0,
                 }),
             ),
             (

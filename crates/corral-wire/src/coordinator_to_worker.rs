@@ -14,6 +14,30 @@ pub struct OpenSession {
     pub proficiency: String,
     /// Base seed; episode `k` of the session uses `seed_base + k`.
     pub seed_base: u64,
+    /// Time limits the worker enforces on its own (so they hold even if the coordinator is
+    /// gone).
+    pub limits: SessionLimits,
+}
+
+/// The time limits of one session, on the wall clock (ns since the Unix epoch).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SessionLimits {
+    /// No episode may start after this; the session ends here (operator fatigue limit).
+    pub ends_at_ns: u64,
+    /// An episode running at `ends_at_ns` may finish within this many seconds; after that it
+    /// is aborted and the worker stops accepting the session's actions.
+    pub grace_s: f64,
+    /// When to warn the operator that the session is about to end.
+    pub warn_at_ns: u64,
+}
+
+impl SessionLimits {
+    /// No limit (a session that never times out).
+    pub const NONE: SessionLimits = SessionLimits {
+        ends_at_ns: u64::MAX,
+        grace_s: 0.0,
+        warn_at_ns: u64::MAX,
+    };
 }
 
 /// Reply to [`OpenSession`].

@@ -30,6 +30,7 @@
 //! can be used by any tool that reads or writes corral messages.
 
 mod codec;
+pub mod coordinator_to_client;
 pub mod coordinator_to_worker;
 mod error;
 pub mod record;

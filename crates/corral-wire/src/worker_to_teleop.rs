@@ -80,4 +80,17 @@ pub enum SessionEventKind {
         /// the coordinator keeps them reserved until they are reported).
         episodes_recorded: u32,
     },
+    /// The session's worker died; the coordinator opened a new session for the operator
+    /// elsewhere. Published by the coordinator on the old session's event key.
+    Reassigned {
+        /// The new session.
+        assignment: crate::teleop_to_coordinator::Assignment,
+    },
+    /// The session's time limits, sent when the session opens.
+    Limits {
+        /// Wall clock at which the session ends, ns since the Unix epoch.
+        ends_at_ns: u64,
+        /// Seconds an episode running at the end may still take.
+        grace_s: f64,
+    },
 }

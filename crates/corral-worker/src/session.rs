@@ -20,6 +20,39 @@ use crate::WorkerError;
 /// (observations travel with Drop and may, rarely, be lost; the operator would wait forever).
 const LOCKSTEP_RESEND: Duration = Duration::from_millis(300);
 
+/// Why a session ends at its time limit.
+const SESSION_LIMIT_REACHED: &str = "session time limit reached";
+/// Why an episode is cut when the grace period after the limit is over.
+const GRACE_OVER: &str = "session time limit reached and the grace period is over";
+
+/// A tokio instant for a wall-clock time (ns since the Unix epoch); far in the future for
+/// `u64::MAX` ("no limit"), now for times already past.
+fn instant_at(wall_ns: u64) -> tokio::time::Instant {
+    let now = unix_now_ns();
+    let wait = Duration::from_nanos(wall_ns.saturating_sub(now));
+    // tokio instants overflow far in the future; a year is "never" for a session.
+    tokio::time::Instant::now() + wait.min(Duration::from_secs(365 * 24 * 3600))
+}
+
+async fn warn_operator(
+    events: &Publisher,
+    sid: &str,
+    limits: corral_wire::coordinator_to_worker::SessionLimits,
+) {
+    let left_s = limits.ends_at_ns.saturating_sub(unix_now_ns()) as f64 / 1e9;
+    event(
+        events,
+        sid,
+        SessionEventKind::Warning {
+            message: format!(
+                "session ends in {:.0} s; take a break after this episode",
+                left_s
+            ),
+        },
+    )
+    .await;
+}
+
 pub(crate) struct SessionContext {
     pub bus: Bus,
     pub worker_id: String,
@@ -115,19 +148,44 @@ pub(crate) async fn run(prepared: Prepared) -> Result<(), WorkerError> {
     let mut rejections = Rejections::default();
     let mut last_seq: Option<u64> = None;
     let mut index: u32 = 0;
+    let limits = ctx.open.limits;
+    if limits.ends_at_ns != u64::MAX {
+        event(
+            &ch.events,
+            &sid,
+            SessionEventKind::Limits {
+                ends_at_ns: limits.ends_at_ns,
+                grace_s: limits.grace_s,
+            },
+        )
+        .await;
+    }
+    let mut warned = false;
     let close_reason = loop {
         if index >= a.max_episodes {
             break format!("episode limit of {} reached", a.max_episodes);
         }
-        // Between episodes: wait for the operator.
+        // Between episodes: wait for the operator, the warning time, or the session's end.
         let request = tokio::select! {
             () = ctx.cancel.cancelled() => break "session closed by the worker".to_string(),
+            () = tokio::time::sleep_until(instant_at(limits.ends_at_ns)) => {
+                break SESSION_LIMIT_REACHED.to_string();
+            }
+            () = tokio::time::sleep_until(instant_at(limits.warn_at_ns)), if !warned => {
+                warned = true;
+                warn_operator(&ch.events, &sid, limits).await;
+                continue;
+            }
             r = ch.control.recv() => r,
         };
         let Some(request) = request else {
             break "bus closed".to_string();
         };
         match command_of(&request, &sid) {
+            Ok(ControlCommand::StartEpisode) if unix_now_ns() >= limits.ends_at_ns => {
+                reply(request, refused(SESSION_LIMIT_REACHED)).await;
+                break SESSION_LIMIT_REACHED.to_string();
+            }
             Ok(ControlCommand::StartEpisode) => reply(request, Message::Ack).await,
             Ok(ControlCommand::EndSession) => {
                 reply(request, Message::Ack).await;
@@ -149,6 +207,7 @@ pub(crate) async fn run(prepared: Prepared) -> Result<(), WorkerError> {
             index,
             &mut last_seq,
             &mut rejections,
+            &mut warned,
         )
         .await?;
         match end {
@@ -164,10 +223,16 @@ pub(crate) async fn run(prepared: Prepared) -> Result<(), WorkerError> {
             }
             EpisodeEnd::Aborted { reason, steps } => {
                 tracing::info!(session = %sid, reason = %reason, steps, "episode aborted, not recorded");
+                if reason == GRACE_OVER {
+                    break GRACE_OVER.to_string();
+                }
             }
         }
         if end_session {
             break "ended by the operator".to_string();
+        }
+        if unix_now_ns() >= limits.ends_at_ns {
+            break SESSION_LIMIT_REACHED.to_string();
         }
         if ctx.cancel.is_cancelled() {
             break "session closed by the worker".to_string();
@@ -265,6 +330,10 @@ fn accept(
 /// What woke the control loop.
 enum Wake {
     Tick,
+    /// Time to warn the operator that the session ends soon.
+    Warn,
+    /// The session's time and grace period are over: the episode is cut.
+    GraceOver,
     /// Lockstep only: no action for a while; the last observation may have been lost.
     Resend,
     Action(Option<Received>),
@@ -279,7 +348,14 @@ async fn run_episode(
     index: u32,
     last_seq: &mut Option<u64>,
     rejections: &mut Rejections,
+    warned: &mut bool,
 ) -> Result<(EpisodeEnd, bool), WorkerError> {
+    let limits = ctx.open.limits;
+    let hard_stop = instant_at(
+        limits
+            .ends_at_ns
+            .saturating_add((limits.grace_s.max(0.0) * 1e9) as u64),
+    );
     let a = &ctx.open.assignment;
     let sid = a.session_id.as_str();
     let episode_id = format!("{sid}-e{index:03}");
@@ -346,8 +422,34 @@ async fn run_episode(
             r = ch.actions.changed(), if a.lockstep => Wake::Action(r),
             _ = ticker.tick(), if !a.lockstep => Wake::Tick,
             () = tokio::time::sleep(LOCKSTEP_RESEND), if a.lockstep => Wake::Resend,
+            () = tokio::time::sleep_until(hard_stop) => Wake::GraceOver,
+            () = tokio::time::sleep_until(instant_at(limits.warn_at_ns)), if !*warned => Wake::Warn,
         };
         match wake {
+            Wake::Warn => {
+                *warned = true;
+                warn_operator(&ch.events, sid, limits).await;
+                continue;
+            }
+            Wake::GraceOver => {
+                event(
+                    &ch.events,
+                    sid,
+                    SessionEventKind::EpisodeEnded {
+                        episode_id: episode_id.clone(),
+                        outcome: EpisodeOutcome::Aborted,
+                        steps: steps.len() as u32,
+                    },
+                )
+                .await;
+                return Ok((
+                    EpisodeEnd::Aborted {
+                        reason: GRACE_OVER.into(),
+                        steps: steps.len() as u32,
+                    },
+                    false,
+                ));
+            }
             Wake::Cancelled => {
                 return Ok((
                     EpisodeEnd::Aborted {

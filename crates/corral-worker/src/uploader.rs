@@ -36,6 +36,8 @@ pub(crate) async fn run(
     commit_timeout: Duration,
     stats: Arc<UploadStats>,
 ) {
+    let (reports, reports_rx) = mpsc::channel(REPORT_QUEUE);
+    let reporter = tokio::spawn(reporter(bus.clone(), reports_rx));
     'episodes: while let Some(record) = queue.recv().await {
         let meta = record.meta.clone();
         let message = Message::EpisodeRecord(Box::new(record));
@@ -55,14 +57,12 @@ pub(crate) async fn run(
                     // Permanent: the archiver will never store this episode.
                     tracing::error!(episode = %meta.episode_id, reason = %reason, "archiver refused the episode; giving up on it");
                     stats.refused.fetch_add(1, Ordering::Relaxed);
-                    report(
-                        &bus,
-                        EpisodeReport {
+                    let _ = reports
+                        .send(EpisodeReport {
                             meta,
                             committed: false,
-                        },
-                    )
-                    .await;
+                        })
+                        .await;
                     continue 'episodes;
                 }
                 Ok(other) => {
@@ -77,35 +77,46 @@ pub(crate) async fn run(
         }
         stats.committed.fetch_add(1, Ordering::Relaxed);
         tracing::info!(episode = %meta.episode_id, steps = meta.length, "episode committed");
-        report(
-            &bus,
-            EpisodeReport {
+        // The reporter stops only once this sender is dropped, so the send cannot fail early.
+        let _ = reports
+            .send(EpisodeReport {
                 meta,
                 committed: true,
-            },
-        )
-        .await;
+            })
+            .await;
+    }
+    drop(reports);
+    if let Err(e) = reporter.await {
+        tracing::warn!(error = %e, "reporter task failed");
     }
 }
 
-/// Tells the coordinator; retried a few times (its counts only ever include reported episodes).
-async fn report(bus: &Bus, report: EpisodeReport) {
-    let id = report.meta.episode_id.clone();
-    let message = Message::EpisodeReport(report);
-    for attempt in 0..5u32 {
-        match bus
-            .query(keys::COORDINATOR_EPISODE, &message, Duration::from_secs(1))
-            .await
-        {
-            Ok(Message::Ack) => return,
-            Ok(other) => {
-                tracing::warn!(episode = %id, reply = other.kind(), "unexpected reply to report")
+/// Reports waiting for the coordinator, per worker. When full, delivery waits (nothing dropped).
+const REPORT_QUEUE: usize = 1024;
+
+/// Tells the coordinator about committed episodes, in order, each retried until acknowledged:
+/// the coordinator may be restarting, and its counts only ever include reported episodes
+/// (reports are idempotent, so a retry after a lost acknowledgement is harmless).
+async fn reporter(bus: Bus, mut queue: mpsc::Receiver<EpisodeReport>) {
+    while let Some(report) = queue.recv().await {
+        let id = report.meta.episode_id.clone();
+        let message = Message::EpisodeReport(report);
+        let mut backoff = Duration::from_millis(100);
+        loop {
+            match bus
+                .query(keys::COORDINATOR_EPISODE, &message, Duration::from_secs(1))
+                .await
+            {
+                Ok(Message::Ack) => break,
+                Ok(other) => {
+                    tracing::warn!(episode = %id, reply = other.kind(), "unexpected reply to report; will retry")
+                }
+                Err(e) => {
+                    tracing::debug!(episode = %id, error = %e, "coordinator not reachable; will retry")
+                }
             }
-            Err(e) => {
-                tracing::debug!(episode = %id, attempt, error = %e, "coordinator not reachable")
-            }
+            tokio::time::sleep(backoff).await;
+            backoff = (backoff * 2).min(Duration::from_secs(2));
         }
-        tokio::time::sleep(Duration::from_millis(200 * u64::from(attempt + 1))).await;
     }
-    tracing::warn!(episode = %id, "episode committed but never reported to the coordinator");
 }

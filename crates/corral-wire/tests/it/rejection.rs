@@ -94,9 +94,18 @@ fn oversize_input_is_refused_before_decoding() {
 fn bad_tags_and_values_are_malformed() {
     let header = PROTOCOL_VERSION.to_le_bytes();
     let with = |rest: &[u8]| [&header[..], rest].concat();
-    // Message tag 15 does not exist.
+    // Message tag 17 does not exist (16, `Status`, is the last).
     assert!(matches!(
-        decode(&with(&15u32.to_le_bytes())),
+        decode(&with(&17u32.to_le_bytes())),
+        Err(WireError::Malformed { .. })
+    ));
+    // SessionEventKind tag 6 does not exist (5, `Limits`, is the last).
+    let mut event = 3u32.to_le_bytes().to_vec();
+    event.extend_from_slice(&0u64.to_le_bytes()); // session_id ""
+    event.extend_from_slice(&0u64.to_le_bytes()); // at_ns
+    event.extend_from_slice(&6u32.to_le_bytes());
+    assert!(matches!(
+        decode(&with(&event)),
         Err(WireError::Malformed { .. })
     ));
     // Refused { reason } with invalid UTF-8.

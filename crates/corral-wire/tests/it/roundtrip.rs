@@ -82,4 +82,13 @@ fn message_kinds_are_distinct_and_complete() {
     sorted.dedup();
     assert_eq!(sorted.len(), MESSAGE_KINDS.len());
     assert_eq!(Message::Ack.kind(), MESSAGE_KINDS[13]);
+    assert_eq!(Message::StatusRequest.kind(), MESSAGE_KINDS[15]);
+}
+
+/// The unit variant `StatusRequest` is the header and its tag, nothing else.
+#[test]
+fn status_request_is_six_bytes() {
+    let bytes = encode(&Message::StatusRequest).unwrap();
+    assert_eq!(bytes, [1, 0, 15, 0, 0, 0]);
+    assert_eq!(decode(&bytes).unwrap(), Message::StatusRequest);
 }

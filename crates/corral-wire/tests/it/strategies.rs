@@ -5,7 +5,10 @@
 //! payloads are covered separately (`roundtrip::nan_round_trips_bit_exact`).
 
 use corral_wire::Message;
-use corral_wire::coordinator_to_worker::{CloseSession, OpenSession, OpenSessionReply};
+use corral_wire::coordinator_to_client::{OperatorStatus, PlanRowStatus, Status, WorkerStatus};
+use corral_wire::coordinator_to_worker::{
+    CloseSession, OpenSession, OpenSessionReply, SessionLimits,
+};
 use corral_wire::record::{
     ActionKind, ActionSpace, CameraImage, EpisodeMeta, EpisodeOutcome, GripperState, ImageEncoding,
     Pose, RobotState, Step, StepTimes,
@@ -336,6 +339,11 @@ pub fn session_event_kind() -> impl Strategy<Value = SessionEventKind> {
                 episodes_recorded,
             }
         }),
+        assignment().prop_map(|assignment| SessionEventKind::Reassigned { assignment }),
+        (any::<u64>(), real()).prop_map(|(ends_at_ns, grace_s)| SessionEventKind::Limits {
+            ends_at_ns,
+            grace_s
+        }),
     ]
 }
 
@@ -404,14 +412,28 @@ pub fn worker_hello() -> impl Strategy<Value = WorkerHello> {
     )
 }
 
+pub fn session_limits() -> impl Strategy<Value = SessionLimits> {
+    prop_oneof![
+        Just(SessionLimits::NONE),
+        (any::<u64>(), real(), any::<u64>()).prop_map(|(ends_at_ns, grace_s, warn_at_ns)| {
+            SessionLimits {
+                ends_at_ns,
+                grace_s,
+                warn_at_ns,
+            }
+        }),
+    ]
+}
+
 pub fn open_session() -> impl Strategy<Value = OpenSession> {
-    (assignment(), text(), any::<u64>()).prop_map(|(assignment, proficiency, seed_base)| {
-        OpenSession {
+    (assignment(), text(), any::<u64>(), session_limits()).prop_map(
+        |(assignment, proficiency, seed_base, limits)| OpenSession {
             assignment,
             proficiency,
             seed_base,
-        }
-    })
+            limits,
+        },
+    )
 }
 
 pub fn open_session_reply() -> impl Strategy<Value = OpenSessionReply> {
@@ -445,6 +467,75 @@ pub fn episode_report() -> impl Strategy<Value = EpisodeReport> {
     (episode_meta(), any::<bool>()).prop_map(|(meta, committed)| EpisodeReport { meta, committed })
 }
 
+pub fn operator_status() -> impl Strategy<Value = OperatorStatus> {
+    (
+        (text(), text(), text(), option::of(text())),
+        (option::of(real()), option::of(real()), real(), any::<u32>()),
+    )
+        .prop_map(
+            |(
+                (operator_id, proficiency, state, session_id),
+                (session_left_s, break_left_s, today_s, committed),
+            )| OperatorStatus {
+                operator_id,
+                proficiency,
+                state,
+                session_id,
+                session_left_s,
+                break_left_s,
+                today_s,
+                committed,
+            },
+        )
+}
+
+pub fn plan_row_status() -> impl Strategy<Value = PlanRowStatus> {
+    (
+        (text(), text(), any::<u32>(), any::<u32>()),
+        (any::<u32>(), any::<u32>(), any::<u32>(), real()),
+    )
+        .prop_map(
+            |(
+                (task_id, embodiment, target, successes),
+                (committed, operators, min_operators, top_share),
+            )| PlanRowStatus {
+                task_id,
+                embodiment,
+                target,
+                successes,
+                committed,
+                operators,
+                min_operators,
+                top_share,
+            },
+        )
+}
+
+pub fn worker_status() -> impl Strategy<Value = WorkerStatus> {
+    (text(), any::<u32>(), any::<u32>()).prop_map(|(worker_id, capacity, sessions)| WorkerStatus {
+        worker_id,
+        capacity,
+        sessions,
+    })
+}
+
+pub fn status() -> impl Strategy<Value = Status> {
+    (
+        any::<u64>(),
+        vec(operator_status(), 0..4),
+        vec(plan_row_status(), 0..4),
+        vec(worker_status(), 0..4),
+        any::<bool>(),
+    )
+        .prop_map(|(at_ns, operators, plan, workers, plan_complete)| Status {
+            at_ns,
+            operators,
+            plan,
+            workers,
+            plan_complete,
+        })
+}
+
 /// Any message, every variant equally likely.
 pub fn message() -> impl Strategy<Value = Message> {
     prop_oneof![
@@ -463,11 +554,13 @@ pub fn message() -> impl Strategy<Value = Message> {
         episode_report().prop_map(Message::EpisodeReport),
         Just(Message::Ack),
         text().prop_map(|reason| Message::Refused { reason }),
+        Just(Message::StatusRequest),
+        status().prop_map(|s| Message::Status(Box::new(s))),
     ]
 }
 
 /// Every `Message` variant name, in tag order (the `u32` after the version header).
-pub const MESSAGE_KINDS: [&str; 15] = [
+pub const MESSAGE_KINDS: [&str; 17] = [
     "Action",
     "Observation",
     "SessionControl",
@@ -483,4 +576,6 @@ pub const MESSAGE_KINDS: [&str; 15] = [
     "EpisodeReport",
     "Ack",
     "Refused",
+    "StatusRequest",
+    "Status",
 ];
