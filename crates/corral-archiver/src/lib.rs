@@ -122,6 +122,14 @@ pub async fn run(
 
     let bus = Bus::open(&config.bus).await?;
     let commits = bus.queryable(keys::ARCHIVER_COMMIT, 16).await?;
+    // The archiver also reports every commit to the coordinator (the worker does too; reports
+    // are idempotent): an episode committed just before its worker died is still counted.
+    let (reports, reports_rx) = tokio::sync::mpsc::channel(1024);
+    let reporter = tokio::spawn(corral_bus::deliver_until_acked(
+        bus.clone(),
+        keys::COORDINATOR_EPISODE.to_string(),
+        reports_rx,
+    ));
     let _alive = bus.alive(keys::ALIVE_ARCHIVER).await?;
     tracing::info!(dir = %config.out_dir.display(), "archiver ready");
     let mut report = ArchiverReport::default();
@@ -151,6 +159,7 @@ pub async fn run(
         let Message::EpisodeRecord(record) = request.message.clone() else {
             continue;
         };
+        let meta = record.meta.clone();
         if jobs_tx.send(Job::Commit(record, tx)).is_err() {
             failure = Some(ArchiverError::WriterGone);
             break;
@@ -168,6 +177,14 @@ pub async fn run(
                         CommitReply::AlreadyCommitted { episode_id }
                     }
                 };
+                let report = corral_wire::worker_to_coordinator::EpisodeReport {
+                    meta,
+                    committed: true,
+                };
+                if reports.try_send(Message::EpisodeReport(report)).is_err() {
+                    // The worker's own report still arrives; this one is the safety net.
+                    tracing::warn!("coordinator report queue full; relying on the worker's report");
+                }
                 reply(request, Message::CommitReply(answer)).await;
             }
             Ok(Err(e @ (DatasetError::Conflict { .. } | DatasetError::InvalidEpisode { .. }))) => {
@@ -201,6 +218,9 @@ pub async fn run(
         }
     }
     drop(commits);
+    drop(reports);
+    // Give the last reports a moment; the coordinator may already be gone at shutdown.
+    let _ = tokio::time::timeout(std::time::Duration::from_secs(2), reporter).await;
     bus.close().await;
     let (tx, rx) = oneshot::channel();
     let finished = if jobs_tx.send(Job::Finish(tx)).is_ok() {

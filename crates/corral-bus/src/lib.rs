@@ -322,6 +322,30 @@ impl Bus {
     }
 }
 
+/// Sends each message of `queue` as a query on `key`, in order, retrying each (backoff up to 2 s)
+/// until the answer is `Ack`: for reports whose receiver may be restarting and that are safe to
+/// repeat. Ends when the queue's senders are gone and it is empty.
+pub async fn deliver_until_acked(
+    bus: Bus,
+    key: String,
+    mut queue: tokio::sync::mpsc::Receiver<Message>,
+) {
+    while let Some(message) = queue.recv().await {
+        let mut backoff = Duration::from_millis(100);
+        loop {
+            match bus.query(&key, &message, Duration::from_secs(1)).await {
+                Ok(Message::Ack) => break,
+                Ok(other) => {
+                    tracing::warn!(key = %key, reply = other.kind(), "unexpected reply; will retry")
+                }
+                Err(e) => tracing::debug!(key = %key, error = %e, "not reachable; will retry"),
+            }
+            tokio::time::sleep(backoff).await;
+            backoff = (backoff * 2).min(Duration::from_secs(2));
+        }
+    }
+}
+
 /// A typed publisher.
 #[derive(Debug)]
 pub struct Publisher {

@@ -179,6 +179,19 @@ pub struct BenchArgs {
 
 #[derive(Debug, Subcommand)]
 pub enum BenchWhich {
+    /// Coordinator assignment decisions: simulated operators and workers, no bus (in memory
+    /// and on a SQLite file).
+    Assign {
+        /// Simulated operators.
+        #[arg(long, default_value_t = 1000)]
+        operators: usize,
+        /// Simulated workers.
+        #[arg(long, default_value_t = 200)]
+        workers: usize,
+        /// Join decisions to time (in memory; a tenth of them on the file).
+        #[arg(long, default_value_t = 50_000)]
+        decisions: usize,
+    },
     /// Teleop round trip through corral vs raw Zenoh ping-pong at the same payload sizes.
     Rtt {
         /// Round trips to measure for each.

@@ -20,6 +20,25 @@ const EPISODE_START_STEPS: u32 = 5;
 
 pub async fn run(args: BenchArgs) -> anyhow::Result<()> {
     match args.which {
+        BenchWhich::Assign {
+            operators,
+            workers,
+            decisions,
+        } => {
+            let memory = corral_coordinator::bench::assign(operators, workers, decisions, None)?;
+            println!("in-memory store: {memory}");
+            let dir = tempdir()?;
+            let file = corral_coordinator::bench::assign(
+                operators,
+                workers,
+                (decisions / 10).max(1),
+                Some(&dir.join("state.db")),
+            );
+            let _ = std::fs::remove_dir_all(&dir);
+            println!("SQLite file (WAL, synchronous=FULL): {}", file?);
+            println!("target: p99 < 1 ms per decision");
+            Ok(())
+        }
         BenchWhich::Rtt { samples, tasks } => {
             let tasks: Vec<String> = if tasks.is_empty() {
                 corral_sim::tasks().iter().map(|t| t.to_string()).collect()

@@ -5,7 +5,7 @@
 use std::fmt::Write as _;
 use std::time::Duration;
 
-use anyhow::{Context, bail};
+use anyhow::{Context, anyhow, bail};
 use corral_bus::{Bus, BusConfig, keys};
 use corral_wire::Message;
 use corral_wire::coordinator_to_client::Status;
@@ -16,30 +16,18 @@ use crate::config::{self, FileConfig};
 /// Queries the coordinator once and prints what it answers on stdout.
 pub async fn run(args: StatusArgs, file: &FileConfig) -> anyhow::Result<()> {
     let bus_config = client_bus(&args.bus, file)?;
-    let bus = Bus::open(&bus_config)
+    let wait = Duration::from_secs(args.timeout_s.max(1));
+    // One deadline for joining the bus and the answer: a role's bus keeps retrying an
+    // unreachable router forever, which a one-shot command must not.
+    let status = tokio::time::timeout(wait, fetch(&bus_config, wait))
         .await
-        .context("while joining the bus")?;
-    let reply = bus
-        .query(
-            keys::COORDINATOR_STATUS,
-            &Message::StatusRequest,
-            Duration::from_secs(args.timeout_s.max(1)),
-        )
-        .await;
-    bus.close().await;
-    let reply = reply.with_context(|| {
-        format!(
-            "while asking the coordinator for its status (is it running and reachable at {}?)",
-            bus_config.connect.join(", ")
-        )
-    })?;
-    let status = match reply {
-        Message::Status(status) => *status,
-        other => bail!(
-            "the coordinator answered the status request with {} instead of Status",
-            other.kind()
-        ),
-    };
+        .map_err(|_| {
+            anyhow!(
+                "no status from the coordinator within {} s (is the router reachable at {}, and the coordinator running?)",
+                wait.as_secs(),
+                bus_config.connect.join(", ")
+            )
+        })??;
     if args.json {
         let json =
             serde_json::to_string_pretty(&status).context("while encoding the status as JSON")?;
@@ -48,6 +36,23 @@ pub async fn run(args: StatusArgs, file: &FileConfig) -> anyhow::Result<()> {
         print!("{}", render(&status));
     }
     Ok(())
+}
+
+async fn fetch(bus_config: &BusConfig, wait: Duration) -> anyhow::Result<Status> {
+    let bus = Bus::open(bus_config)
+        .await
+        .context("while joining the bus")?;
+    let reply = bus
+        .query(keys::COORDINATOR_STATUS, &Message::StatusRequest, wait)
+        .await;
+    bus.close().await;
+    match reply.context("while asking the coordinator for its status")? {
+        Message::Status(status) => Ok(*status),
+        other => bail!(
+            "the coordinator answered the status request with {} instead of Status",
+            other.kind()
+        ),
+    }
 }
 
 /// The bus of a plain client: flags, then the file's `[bus]`, then a client of the default

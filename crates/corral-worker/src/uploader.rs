@@ -37,7 +37,13 @@ pub(crate) async fn run(
     stats: Arc<UploadStats>,
 ) {
     let (reports, reports_rx) = mpsc::channel(REPORT_QUEUE);
-    let reporter = tokio::spawn(reporter(bus.clone(), reports_rx));
+    // Reports are idempotent and the coordinator may be restarting: each is retried until
+    // acknowledged.
+    let reporter = tokio::spawn(corral_bus::deliver_until_acked(
+        bus.clone(),
+        keys::COORDINATOR_EPISODE.to_string(),
+        reports_rx,
+    ));
     'episodes: while let Some(record) = queue.recv().await {
         let meta = record.meta.clone();
         let message = Message::EpisodeRecord(Box::new(record));
@@ -58,10 +64,10 @@ pub(crate) async fn run(
                     tracing::error!(episode = %meta.episode_id, reason = %reason, "archiver refused the episode; giving up on it");
                     stats.refused.fetch_add(1, Ordering::Relaxed);
                     let _ = reports
-                        .send(EpisodeReport {
+                        .send(Message::EpisodeReport(EpisodeReport {
                             meta,
                             committed: false,
-                        })
+                        }))
                         .await;
                     continue 'episodes;
                 }
@@ -79,10 +85,10 @@ pub(crate) async fn run(
         tracing::info!(episode = %meta.episode_id, steps = meta.length, "episode committed");
         // The reporter stops only once this sender is dropped, so the send cannot fail early.
         let _ = reports
-            .send(EpisodeReport {
+            .send(Message::EpisodeReport(EpisodeReport {
                 meta,
                 committed: true,
-            })
+            }))
             .await;
     }
     drop(reports);
@@ -93,30 +99,3 @@ pub(crate) async fn run(
 
 /// Reports waiting for the coordinator, per worker. When full, delivery waits (nothing dropped).
 const REPORT_QUEUE: usize = 1024;
-
-/// Tells the coordinator about committed episodes, in order, each retried until acknowledged:
-/// the coordinator may be restarting, and its counts only ever include reported episodes
-/// (reports are idempotent, so a retry after a lost acknowledgement is harmless).
-async fn reporter(bus: Bus, mut queue: mpsc::Receiver<EpisodeReport>) {
-    while let Some(report) = queue.recv().await {
-        let id = report.meta.episode_id.clone();
-        let message = Message::EpisodeReport(report);
-        let mut backoff = Duration::from_millis(100);
-        loop {
-            match bus
-                .query(keys::COORDINATOR_EPISODE, &message, Duration::from_secs(1))
-                .await
-            {
-                Ok(Message::Ack) => break,
-                Ok(other) => {
-                    tracing::warn!(episode = %id, reply = other.kind(), "unexpected reply to report; will retry")
-                }
-                Err(e) => {
-                    tracing::debug!(episode = %id, error = %e, "coordinator not reachable; will retry")
-                }
-            }
-            tokio::time::sleep(backoff).await;
-            backoff = (backoff * 2).min(Duration::from_secs(2));
-        }
-    }
-}
