@@ -5,7 +5,7 @@
 use std::fmt::Write as _;
 use std::time::Duration;
 
-use anyhow::{Context, anyhow, bail};
+use anyhow::{Context, bail};
 use corral_bus::{Bus, BusConfig, keys};
 use corral_wire::Message;
 use corral_wire::coordinator_to_client::Status;
@@ -17,17 +17,34 @@ use crate::config::{self, FileConfig};
 pub async fn run(args: StatusArgs, file: &FileConfig) -> anyhow::Result<()> {
     let bus_config = client_bus(&args.bus, file)?;
     let wait = Duration::from_secs(args.timeout_s.max(1));
-    // One deadline for joining the bus and the answer: a role's bus keeps retrying an
-    // unreachable router forever, which a one-shot command must not.
-    let status = tokio::time::timeout(wait, fetch(&bus_config, wait))
-        .await
-        .map_err(|_| {
-            anyhow!(
-                "no status from the coordinator within {} s (is the router reachable at {}, and the coordinator running?)",
-                wait.as_secs(),
-                bus_config.connect.join(", ")
-            )
-        })??;
+    // One deadline for joining the bus and the answer. A role's bus retries an unreachable
+    // router forever, and Zenoh's open then blocks the thread that polls it, so a timeout
+    // around it never fires. The fetch runs on a thread and runtime of its own instead; if it
+    // is still stuck at the deadline, the command fails and process exit ends that thread.
+    let (tx, rx) = tokio::sync::oneshot::channel();
+    let for_thread = bus_config.clone();
+    std::thread::Builder::new()
+        .name("corral-status".into())
+        .spawn(move || {
+            let result = tokio::runtime::Builder::new_multi_thread()
+                .worker_threads(1)
+                .enable_all()
+                .build()
+                .context("while starting the status runtime")
+                .and_then(|rt| rt.block_on(fetch(&for_thread, wait)));
+            // The receiver is gone only if the command already gave up.
+            let _ = tx.send(result);
+        })
+        .context("while starting the status thread")?;
+    let status = match tokio::time::timeout(wait, rx).await {
+        Ok(Ok(result)) => result?,
+        Ok(Err(_)) => bail!("the status thread stopped without an answer"),
+        Err(_) => bail!(
+            "no status from the coordinator within {} s (is the router reachable at {}, and the coordinator running?)",
+            wait.as_secs(),
+            bus_config.connect.join(", ")
+        ),
+    };
     if args.json {
         let json =
             serde_json::to_string_pretty(&status).context("while encoding the status as JSON")?;

@@ -100,6 +100,7 @@ const PAGE: &str = r##"<!doctype html>
   .bar { position: relative; width: 14rem; height: 1.2rem; background: #e8e8e8; border-radius: 3px; overflow: hidden; }
   .bar .fill { position: absolute; left: 0; top: 0; bottom: 0; background: #6a9fd8; }
   .bar.met .fill { background: #3c9a5f; }
+  .bar.full .fill { background: #d9a227; }
   .bar .label { position: relative; padding-left: .4rem; font-size: .85rem; line-height: 1.2rem; font-variant-numeric: tabular-nums; }
   .empty { color: #888; font-style: italic; }
   #meta.stale { color: #b00020; font-weight: 600; }
@@ -163,11 +164,12 @@ function cell(tr, text, cls) {
   return td;
 }
 
-// A progress bar with its text, e.g. "3 / 10"; full (and green) once done >= total.
-function barCell(tr, done, total) {
+// A bar with its text, e.g. "3 / 10", classed `whenFull` once done >= total (a met plan line
+// is good news, a full worker is not).
+function barCell(tr, done, total, whenFull) {
   const td = cell(tr, "");
   const bar = document.createElement("div");
-  bar.className = "bar" + (total > 0 && done >= total ? " met" : "");
+  bar.className = "bar" + (total > 0 && done >= total ? " " + whenFull : "");
   const fill = document.createElement("div");
   fill.className = "fill";
   const frac = total > 0 ? Math.min(1, done / total) : 0;
@@ -214,7 +216,7 @@ function render(s) {
     tr.dataset.embodiment = p.embodiment;
     cell(tr, p.task_id);
     cell(tr, p.embodiment);
-    barCell(tr, p.successes, p.target);
+    barCell(tr, p.successes, p.target, "met");
     cell(tr, String(p.committed), "num");
     cell(tr, p.operators + " / " + p.min_operators, "num");
     cell(tr, percent(p.top_share), "num");
@@ -222,7 +224,7 @@ function render(s) {
   fillTable("workers", s.workers, (tr, w) => {
     tr.dataset.worker = w.worker_id;
     cell(tr, w.worker_id);
-    barCell(tr, w.sessions, w.capacity);
+    barCell(tr, w.sessions, w.capacity, "full");
   });
   const met = s.plan.filter((p) => p.successes >= p.target).length;
   const taken = new Date(s.at_ns / 1e6).toLocaleTimeString();

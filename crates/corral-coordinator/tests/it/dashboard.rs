@@ -442,5 +442,15 @@ async fn check_page(client: &Client, addr: SocketAddr, tx: &watch::Sender<Status
     })?;
     let w2 = cells(client, "#workers tr[data-worker='w2']").await?;
     ensure(w2 == ["w2", "2 / 2"], || format!("new worker row: {w2:?}"))?;
+    let class = client
+        .find(Locator::Css("#workers tr[data-worker='w2'] .bar"))
+        .await
+        .map_err(|e| e.to_string())?
+        .attr("class")
+        .await
+        .map_err(|e| e.to_string())?;
+    ensure(class.as_deref() == Some("bar full"), || {
+        format!("a full worker's bar: class {class:?}")
+    })?;
     Ok(())
 }
