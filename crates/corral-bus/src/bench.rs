@@ -19,11 +19,6 @@ pub async fn raw_ping_pong(
     pong_bytes: usize,
     samples: usize,
 ) -> Result<Vec<Duration>, BusError> {
-    let declare = |what: &'static str, key: &str, e: zenoh::Error| BusError::Declare {
-        what,
-        key: key.to_string(),
-        detail: e.to_string(),
-    };
     let ping_key = "corral/v1/bench/ping";
     let pong_key = "corral/v1/bench/pong";
     let pong_pub = Arc::new(
@@ -33,7 +28,7 @@ pub async fn raw_ping_pong(
             .priority(Priority::InteractiveHigh)
             .express(true)
             .await
-            .map_err(|e| declare("publisher", pong_key, e))?,
+            .map_err(crate::declare_error("publisher", pong_key))?,
     );
     let pong_payload = vec![0x5au8; pong_bytes];
     let echo = pong_pub.clone();
@@ -47,7 +42,7 @@ pub async fn raw_ping_pong(
             }
         })
         .await
-        .map_err(|e| declare("subscriber", ping_key, e))?;
+        .map_err(crate::declare_error("subscriber", ping_key))?;
     let ping_pub = a
         .session
         .declare_publisher(ping_key)
@@ -55,13 +50,13 @@ pub async fn raw_ping_pong(
         .priority(Priority::InteractiveHigh)
         .express(true)
         .await
-        .map_err(|e| declare("publisher", ping_key, e))?;
+        .map_err(crate::declare_error("publisher", ping_key))?;
     let pongs = a
         .session
         .declare_subscriber(pong_key)
         .with(zenoh::handlers::FifoChannel::new(16))
         .await
-        .map_err(|e| declare("subscriber", pong_key, e))?;
+        .map_err(crate::declare_error("subscriber", pong_key))?;
     // Let declarations propagate through the router before measuring.
     tokio::time::sleep(Duration::from_millis(300)).await;
     let ping_payload = vec![0xa5u8; ping_bytes];

@@ -84,6 +84,35 @@ impl BadInput {
     }
 }
 
+/// The error of a failed declaration (publisher, subscriber, queryable, token, query).
+fn declare_error<'k>(
+    what: &'static str,
+    key: &'k str,
+) -> impl FnOnce(zenoh::Error) -> BusError + 'k {
+    move |e| BusError::Declare {
+        what,
+        key: key.to_string(),
+        detail: e.to_string(),
+    }
+}
+
+/// Decodes a sample into a [`Received`] stamped with the local clock; malformed bytes are
+/// counted (and logged once per key) and give `None`.
+fn decode_sample(bad: &BadInput, sample: &zenoh::sample::Sample) -> Option<Received> {
+    let key = sample.key_expr().as_str();
+    match decode(&sample.payload().to_bytes()) {
+        Ok(message) => Some(Received {
+            key: key.to_string(),
+            message,
+            received_ns: corral_wire::unix_now_ns(),
+        }),
+        Err(e) => {
+            bad.record(key, &e);
+            None
+        }
+    }
+}
+
 /// A Zenoh session with corral's typed helpers. Cheap to clone.
 #[derive(Clone)]
 pub struct Bus {
@@ -135,11 +164,7 @@ impl Bus {
                 // Reliable is Zenoh's default reliability (the setter is unstable API).
                 .priority(Priority::Data),
         };
-        let inner = builder.await.map_err(|e| BusError::Declare {
-            what: "publisher",
-            key: key.to_string(),
-            detail: e.to_string(),
-        })?;
+        let inner = builder.await.map_err(declare_error("publisher", key))?;
         Ok(Publisher {
             inner,
             key: key.to_string(),
@@ -155,26 +180,13 @@ impl Bus {
             .session
             .declare_subscriber(key.to_string())
             .callback(move |sample| {
-                let key = sample.key_expr().as_str();
-                match decode(&sample.payload().to_bytes()) {
-                    Ok(message) => {
-                        let received = Received {
-                            key: key.to_string(),
-                            message,
-                            received_ns: corral_wire::unix_now_ns(),
-                        };
-                        // send_replace never fails, even with no receiver left.
-                        tx.send_replace(Some(received));
-                    }
-                    Err(e) => bad.record(key, &e),
+                if let Some(received) = decode_sample(&bad, &sample) {
+                    // send_replace never fails, even with no receiver left.
+                    tx.send_replace(Some(received));
                 }
             })
             .await
-            .map_err(|e| BusError::Declare {
-                what: "subscriber",
-                key: key.to_string(),
-                detail: e.to_string(),
-            })?;
+            .map_err(declare_error("subscriber", key))?;
         Ok(Latest {
             rx,
             _subscriber: subscriber,
@@ -190,11 +202,7 @@ impl Bus {
             .declare_subscriber(key.to_string())
             .with(zenoh::handlers::FifoChannel::new(capacity.max(1)))
             .await
-            .map_err(|e| BusError::Declare {
-                what: "subscriber",
-                key: key.to_string(),
-                detail: e.to_string(),
-            })?;
+            .map_err(declare_error("subscriber", key))?;
         Ok(Queue {
             inner,
             bad_input: self.bad_input.clone(),
@@ -226,11 +234,7 @@ impl Bus {
             .congestion_control(CongestionControl::Block)
             .timeout(timeout)
             .await
-            .map_err(|e| BusError::Declare {
-                what: "query",
-                key: key.to_string(),
-                detail: e.to_string(),
-            })?;
+            .map_err(declare_error("query", key))?;
         let mut last_bad = None;
         while let Ok(reply) = replies.recv_async().await {
             match reply.into_result() {
@@ -269,11 +273,7 @@ impl Bus {
             .declare_queryable(key.to_string())
             .with(zenoh::handlers::FifoChannel::new(capacity.max(1)))
             .await
-            .map_err(|e| BusError::Declare {
-                what: "queryable",
-                key: key.to_string(),
-                detail: e.to_string(),
-            })?;
+            .map_err(declare_error("queryable", key))?;
         Ok(Queryable {
             inner,
             key: key.to_string(),
@@ -289,11 +289,7 @@ impl Bus {
             .liveliness()
             .declare_token(key.to_string())
             .await
-            .map_err(|e| BusError::Declare {
-                what: "liveliness token",
-                key: key.to_string(),
-                detail: e.to_string(),
-            })?;
+            .map_err(declare_error("liveliness token", key))?;
         Ok(AliveToken { _token: token })
     }
 
@@ -306,11 +302,7 @@ impl Bus {
             .history(true)
             .with(zenoh::handlers::FifoChannel::new(1024))
             .await
-            .map_err(|e| BusError::Declare {
-                what: "liveliness subscriber",
-                key: key_expr.to_string(),
-                detail: e.to_string(),
-            })?;
+            .map_err(declare_error("liveliness subscriber", key_expr))?;
         Ok(AliveWatch { inner })
     }
 
@@ -434,18 +426,7 @@ impl Queue {
     }
 
     fn decode(&self, sample: &zenoh::sample::Sample) -> Option<Received> {
-        let key = sample.key_expr().as_str();
-        match decode(&sample.payload().to_bytes()) {
-            Ok(message) => Some(Received {
-                key: key.to_string(),
-                message,
-                received_ns: corral_wire::unix_now_ns(),
-            }),
-            Err(e) => {
-                self.bad_input.record(key, &e);
-                None
-            }
-        }
+        decode_sample(&self.bad_input, sample)
     }
 }
 
