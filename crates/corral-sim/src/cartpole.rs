@@ -157,19 +157,7 @@ impl CartPole {
     }
 
     fn tip_pose(&self) -> Option<Pose> {
-        let pose = self.chain.link_pose(1)?;
-        let len = (2.0 * POLE_HALF_LENGTH) as f32;
-        let tip = pose.transform_point(Vector::new(0.0, len, 0.0));
-        let r = pose.rotation;
-        Some(Pose {
-            position: [f64::from(tip.x), f64::from(tip.y), f64::from(tip.z)],
-            orientation: [
-                f64::from(r.x),
-                f64::from(r.y),
-                f64::from(r.z),
-                f64::from(r.w),
-            ],
-        })
+        self.chain.link_tip_pose(1, 2.0 * POLE_HALF_LENGTH)
     }
 }
 

@@ -293,6 +293,23 @@ impl Chain {
         let link = self.links.get(i)?;
         self.world.bodies.get(link.body).map(|b| *b.position())
     }
+
+    /// Pose of the point `length` metres along link `i`'s local +y axis (a rod's tip), with the
+    /// link's orientation, as the wire's f64 [`corral_wire::record::Pose`].
+    pub(crate) fn link_tip_pose(&self, i: usize, length: f64) -> Option<corral_wire::record::Pose> {
+        let pose = self.link_pose(i)?;
+        let tip = pose.transform_point(Vector::new(0.0, length as Real, 0.0));
+        let r = pose.rotation;
+        Some(corral_wire::record::Pose {
+            position: [f64::from(tip.x), f64::from(tip.y), f64::from(tip.z)],
+            orientation: [
+                f64::from(r.x),
+                f64::from(r.y),
+                f64::from(r.z),
+                f64::from(r.w),
+            ],
+        })
+    }
 }
 
 #[cfg(test)]
