@@ -304,6 +304,13 @@ class _Reader:
     def byte_vec(self):
         return bytes(self.take(self.u64()))
 
+    def object_vec(self):
+        # Each ObjectState is at least 64 bytes (empty name + 7 floats).
+        n = self.u64()
+        if n > (len(self.data) - self.at) // 64:
+            raise WireError("Truncated", f"{n} objects cannot fit in what remains")
+        return [{"name": self.string(), "pose": _pose(self)} for _ in range(n)]
+
     def string_vec(self):
         # Each string is at least 8 bytes: refuse a forged count before looping over it.
         n = self.u64()
@@ -358,6 +365,7 @@ def _observation(r):
         "reward": r.f64(),
         "success": r.bool(),
         "done": r.bool(),
+        "objects": r.object_vec(),
     }
 
 

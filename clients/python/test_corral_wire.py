@@ -122,6 +122,9 @@ DECODED = {
             "reward": 1.0,
             "success": True,
             "done": False,
+            "objects": [
+                {"name": "cube", "pose": {"position": [0.5, 0.0, 0.02], "orientation": [0.0, 0.0, 0.0, 1.0]}}
+            ],
         },
     ),
     "observation-minimal": (
@@ -139,6 +142,7 @@ DECODED = {
             "reward": 0.0,
             "success": False,
             "done": True,
+            "objects": [],
         },
     ),
     "session-event-episode-started": (

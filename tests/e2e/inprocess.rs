@@ -312,6 +312,7 @@ async fn the_worker_enforces_session_time_limits_itself() {
                 grace_s,
                 warn_at_ns: now + ends_in_ms * 1_000_000 / 2,
             },
+            env_options: String::new(),
         })
     };
     let start = |sid: &str| {

@@ -84,6 +84,7 @@ fn payload_sizes(task: &str) -> anyhow::Result<(usize, usize)> {
         reward: 0.0,
         success: false,
         done: false,
+        objects: observed.objects,
     });
     Ok((
         corral_wire::encode(&action)?.len(),

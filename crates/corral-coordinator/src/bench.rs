@@ -204,6 +204,8 @@ fn report(
                 high: vec![],
                 names: vec![],
             },
+            env_config: String::new(),
+            lockstep: true,
         },
     }
 }

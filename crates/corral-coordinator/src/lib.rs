@@ -360,6 +360,8 @@ async fn open_on_workers(
             proficiency: p.proficiency.clone(),
             seed_base: p.seed_base,
             limits: p.limits,
+            // The plan line's simulator options (randomisation, cameras).
+            env_options: state.env_options(p.row),
         });
         match bus
             .query(&keys::worker_control(worker_id), &open, OPEN_TIMEOUT)

@@ -82,6 +82,20 @@ impl PlanRow {
         }
     }
 
+    /// The line's simulator options as the JSON workers take (`OpenSession::env_options`):
+    /// `{"randomization": {…}}` from the `[task.randomization]` table; empty when there is none.
+    pub fn env_options_json(&self) -> String {
+        if self.randomization.is_empty() {
+            return String::new();
+        }
+        let mut options = serde_json::Map::new();
+        options.insert(
+            "randomization".to_owned(),
+            serde_json::to_value(&self.randomization).unwrap_or_default(),
+        );
+        serde_json::Value::Object(options).to_string()
+    }
+
     /// Most episodes one operator may contribute: `floor(max_share × target)`.
     pub fn cap_per_operator(&self) -> u32 {
         // A tiny epsilon so that 0.4 × 10 is 4, not 3.9999.

@@ -529,6 +529,15 @@ impl State {
     }
 
     /// The assignment of `p` on `worker_id` (the worker fills in instruction and action space).
+    /// The simulator options of plan line `row` as the JSON workers take; empty = defaults.
+    pub(crate) fn env_options(&self, row: usize) -> String {
+        self.plan
+            .rows
+            .get(row)
+            .map(|r| r.env_options_json())
+            .unwrap_or_default()
+    }
+
     pub(crate) fn assignment(&self, p: &Proposal, worker_id: &str) -> Assignment {
         let row = &self.plan.rows[p.row];
         Assignment {
@@ -1072,6 +1081,8 @@ mod tests {
                 software_version: String::new(),
                 joint_names: vec![],
                 action_space: a.action_space.clone(),
+                env_config: String::new(),
+                lockstep: false,
             },
         }
     }

@@ -14,7 +14,7 @@
 
 use corral_wire::record::{
     ActionKind, ActionSpace, CameraImage, EpisodeMeta, EpisodeOutcome, GripperState, ImageEncoding,
-    Pose, RobotState, Step, StepTimes,
+    ObjectState, Pose, RobotState, Step, StepTimes,
 };
 use corral_wire::teleop_to_worker::ActionPayload;
 use corral_wire::worker_to_archiver::EpisodeRecord;
@@ -131,6 +131,8 @@ impl<S: Sink> Canonical<S> {
             software_version,
             joint_names,
             action_space,
+            env_config,
+            lockstep,
         } = meta;
         self.str(episode_id);
         self.str(task_id);
@@ -155,6 +157,8 @@ impl<S: Sink> Canonical<S> {
         self.str(software_version);
         self.strs(joint_names);
         self.action_space(action_space);
+        self.str(env_config);
+        self.bool(*lockstep);
     }
 
     fn action_space(&mut self, space: &ActionSpace) {
@@ -193,6 +197,7 @@ impl<S: Sink> Canonical<S> {
             reward,
             success,
             images,
+            objects,
         } = step;
         self.str(episode_id);
         self.str(task_id);
@@ -247,6 +252,12 @@ impl<S: Sink> Canonical<S> {
         self.len(images.len());
         for image in images {
             self.image(image);
+        }
+        self.len(objects.len());
+        for ObjectState { name, pose } in objects {
+            self.str(name);
+            self.f64_array(&pose.position);
+            self.f64_array(&pose.orientation);
         }
     }
 

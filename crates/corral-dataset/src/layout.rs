@@ -7,7 +7,7 @@ use std::fmt;
 
 use corral_wire::record::{
     ActionKind, ActionSpace, CameraImage, EpisodeMeta, EpisodeOutcome, GripperState, ImageEncoding,
-    Pose, RobotState, Step, StepTimes,
+    ObjectState, Pose, RobotState, Step, StepTimes,
 };
 use corral_wire::teleop_to_worker::ActionPayload;
 use corral_wire::worker_to_archiver::EpisodeRecord;
@@ -115,6 +115,24 @@ pub const STEP_JSON_SCHEMA: &str = r##"{
           "encoding": { "type": "string", "enum": ["png_rgb8", "png_depth_mm16", "raw_rgb8"] }
         },
         "required": ["camera", "width", "height", "encoding"]
+      }
+    },
+    "objects": {
+      "type": "array",
+      "description": "Poses of the task's objects before the action, in the base frame; empty for tasks without objects",
+      "items": {
+        "type": "object",
+        "properties": {
+          "name": { "type": "string", "description": "e.g. cube, goal, distractor-0" },
+          "pose": {
+            "type": "object",
+            "properties": {
+              "position": { "type": "array", "items": { "type": "number" }, "minItems": 3, "maxItems": 3, "description": "m, [x, y, z]" },
+              "orientation": { "type": "array", "items": { "type": "number" }, "minItems": 4, "maxItems": 4, "description": "unit quaternion [x, y, z, w]" }
+            }
+          }
+        },
+        "required": ["name", "pose"]
       }
     }
   },
@@ -234,6 +252,15 @@ pub(crate) struct StepMessage {
     pub(crate) reward: J64,
     pub(crate) success: bool,
     pub(crate) images: Vec<ImageRef>,
+    /// Absent in files written before objects were recorded.
+    #[serde(default)]
+    pub(crate) objects: Vec<ObjectJson>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(crate) struct ObjectJson {
+    name: String,
+    pose: PoseJson,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -379,6 +406,7 @@ impl StepMessage {
             reward,
             success,
             images,
+            objects,
         } = step;
         let StepTimes {
             sim_time_s,
@@ -428,6 +456,16 @@ impl StepMessage {
                     encoding: i.encoding.into(),
                 })
                 .collect(),
+            objects: objects
+                .iter()
+                .map(|o| ObjectJson {
+                    name: o.name.clone(),
+                    pose: PoseJson {
+                        position: j64_array(&o.pose.position),
+                        orientation: j64_array(&o.pose.orientation),
+                    },
+                })
+                .collect(),
         }
     }
 
@@ -452,6 +490,7 @@ impl StepMessage {
             reward,
             success,
             images: _,
+            objects,
         } = self;
         Step {
             episode_id,
@@ -481,6 +520,16 @@ impl StepMessage {
             reward: reward.0,
             success,
             images,
+            objects: objects
+                .into_iter()
+                .map(|o| ObjectState {
+                    name: o.name,
+                    pose: Pose {
+                        position: f64_array(o.pose.position),
+                        orientation: f64_array(o.pose.orientation),
+                    },
+                })
+                .collect(),
         }
     }
 }
@@ -553,6 +602,8 @@ pub(crate) fn episode_tags(meta: &EpisodeMeta, content_hash: &str) -> BTreeMap<S
         software_version,
         joint_names,
         action_space,
+        env_config,
+        lockstep,
     } = meta;
     let ActionSpace {
         kind,
@@ -604,6 +655,8 @@ pub(crate) fn episode_tags(meta: &EpisodeMeta, content_hash: &str) -> BTreeMap<S
         "action_space",
         serde_json::to_string(&space).unwrap_or_default(),
     );
+    put("env_config", env_config.clone());
+    put("lockstep", lockstep.to_string());
     put("content_hash", content_hash.to_owned());
     put("validation", VALIDATION_PASSED.to_owned());
     t
@@ -698,6 +751,13 @@ pub(crate) fn parse_episode_tags(
             low: f64s(space.low),
             high: f64s(space.high),
             names: space.names,
+        },
+        // Both absent in files written before they were recorded.
+        env_config: tags.get("env_config").cloned().unwrap_or_default(),
+        lockstep: match tags.get("lockstep").map(String::as_str) {
+            None | Some("false") => false,
+            Some("true") => true,
+            Some(v) => return Err(bad("lockstep", v)),
         },
     };
     let content_hash = get("content_hash")?.to_owned();

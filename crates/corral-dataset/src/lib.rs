@@ -41,6 +41,7 @@
 //!     reward: -1.0,
 //!     success: false,
 //!     images: vec![],
+//!     objects: vec![],
 //! };
 //! let episode = EpisodeRecord {
 //!     meta: EpisodeMeta {
@@ -67,6 +68,8 @@
 //!             high: vec![2.0],
 //!             names: vec!["hinge".into()],
 //!         },
+//!         env_config: String::new(),
+//!         lockstep: false,
 //!     },
 //!     steps: vec![step],
 //! };

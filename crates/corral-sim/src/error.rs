@@ -7,6 +7,22 @@ use corral_wire::record::ActionKind;
 /// No function of this crate panics on bad input; it returns one of these instead.
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
+    /// An [`crate::EnvConfig`] or [`crate::EnvOptions`] value is malformed or out of range.
+    #[error("invalid simulator configuration: {reason}")]
+    InvalidConfig {
+        /// What is wrong, naming the key.
+        reason: String,
+    },
+    /// The task does not run on the requested embodiment.
+    #[error("task {task_id:?} does not run on embodiment {embodiment:?}; it runs on {supported:?}")]
+    UnsupportedEmbodiment {
+        /// The task.
+        task_id: String,
+        /// The embodiment asked for.
+        embodiment: String,
+        /// The embodiments the task supports.
+        supported: Vec<String>,
+    },
     /// [`crate::make_env`] or [`crate::scripted::ScriptedOperator::new`] was given a task id this
     /// crate does not know.
     #[error("unknown task {task_id:?}; known tasks: {known:?}")]

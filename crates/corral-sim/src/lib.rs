@@ -40,26 +40,29 @@
 //! neither zenoh nor tokio, and does no I/O; it is driven step by step by whoever owns it.
 
 mod cartpole;
+mod config;
 mod error;
+pub mod expert;
 mod pendulum;
 mod physics;
+mod registry;
 mod render;
 mod rng;
 pub mod scripted;
 
 use corral_wire::record::{
-    ActionKind, ActionSpace, CameraImage, EpisodeOutcome, GripperState, RobotState,
+    ActionKind, ActionSpace, CameraImage, EpisodeOutcome, GripperState, ObjectState, RobotState,
 };
 use corral_wire::teleop_to_worker::ActionPayload;
 
+pub use config::{CameraOptions, EnvConfig, EnvOptions, MAX_DISTRACTORS, Randomization};
 pub use error::SimError;
+pub use registry::{embodiments_for, expert_for, tasks};
 
 /// Id of the pendulum swing-up task.
 pub const PENDULUM_SWINGUP: &str = "pendulum-swingup";
 /// Id of the cart-pole balancing task.
 pub const CARTPOLE_BALANCE: &str = "cartpole-balance";
-
-const TASKS: &[&str] = &[PENDULUM_SWINGUP, CARTPOLE_BALANCE];
 
 /// What an environment declares about itself; constant for its lifetime.
 #[derive(Debug, Clone, PartialEq)]
@@ -89,8 +92,10 @@ pub struct EnvSpec {
 pub struct Observed {
     /// Proprioception: joint positions (rad / m), velocities (rad/s, m/s), end-effector pose.
     pub state: RobotState,
-    /// Gripper state, for embodiments with a gripper (`None` for both current tasks).
+    /// Gripper state, for embodiments with a gripper.
     pub gripper: Option<GripperState>,
+    /// Poses of the task's objects (empty for tasks without objects).
+    pub objects: Vec<ObjectState>,
     /// Simulation time, seconds since the episode started (reset).
     pub sim_time_s: f64,
 }
@@ -156,26 +161,31 @@ pub trait Env: Send {
 
     /// Renders camera `camera` (one of [`EnvSpec::cameras`]) as a PNG-encoded RGB8 frame.
     fn render(&self, camera: &str) -> Result<CameraImage, SimError>;
-}
 
-/// Every task id [`make_env`] knows.
-pub fn tasks() -> &'static [&'static str] {
-    TASKS
-}
-
-/// A fresh environment for `task_id`, reset with seed 0.
-pub fn make_env(task_id: &str) -> Result<Box<dyn Env>, SimError> {
-    match task_id {
-        PENDULUM_SWINGUP => Ok(Box::new(pendulum::Pendulum::new()?)),
-        CARTPOLE_BALANCE => Ok(Box::new(cartpole::CartPole::new()?)),
-        _ => Err(unknown_task(task_id)),
+    /// Every frame of this tick: each declared camera's RGB frame, in [`EnvSpec::cameras`]
+    /// order, each followed by its depth frame (`<camera>/depth`) when depth is configured.
+    fn frames(&mut self) -> Result<Vec<CameraImage>, SimError> {
+        let cameras = self.spec().cameras.clone();
+        cameras.iter().map(|c| self.render(c)).collect()
     }
+}
+
+/// A fresh environment for `task_id` on its default robot with default options, reset with
+/// seed 0.
+pub fn make_env(task_id: &str) -> Result<Box<dyn Env>, SimError> {
+    build_env(&EnvConfig::new(task_id))
+}
+
+/// A fresh environment as `config` describes it, reset with seed 0.
+pub fn build_env(config: &EnvConfig) -> Result<Box<dyn Env>, SimError> {
+    config.options.validate()?;
+    registry::build(config)
 }
 
 pub(crate) fn unknown_task(task_id: &str) -> SimError {
     SimError::UnknownTask {
         task_id: task_id.to_owned(),
-        known: TASKS,
+        known: tasks(),
     }
 }
 
@@ -469,6 +479,7 @@ mod tests {
                 ee_pose: None,
             },
             gripper: None,
+            objects: vec![],
             sim_time_s: 0.0,
         };
         let mut r = StepResult {

@@ -167,6 +167,7 @@ impl Env for Pendulum {
                 ee_pose: self.tip_pose(),
             },
             gripper: None,
+            objects: Vec::new(),
             sim_time_s: f64::from(self.steps) * DT,
         }
     }

@@ -303,3 +303,10 @@ mod measure {
         }
     }
 }
+
+/// The expert of a classic-control task (pendulum swing-up, cart-pole balance).
+///
+/// Not written yet: the classic controllers still live inside [`ScriptedOperator`].
+pub(crate) fn classic_expert(task_id: &str) -> Result<Box<dyn crate::expert::Expert>, SimError> {
+    Err(unknown_task(task_id))
+}

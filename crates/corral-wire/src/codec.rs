@@ -356,6 +356,13 @@ mod tests {
                     reward: 1.0,
                     success: true,
                     done: false,
+                    objects: vec![crate::record::ObjectState {
+                        name: "cube".into(),
+                        pose: Pose {
+                            position: [0.5, 0.0, 0.02],
+                            orientation: [0.0, 0.0, 0.0, 1.0],
+                        },
+                    }],
                 }),
             ),
             (
@@ -377,6 +384,7 @@ mod tests {
                     reward: 0.0,
                     success: false,
                     done: true,
+                    objects: vec![],
                 }),
             ),
             (

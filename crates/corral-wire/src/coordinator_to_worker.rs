@@ -17,6 +17,9 @@ pub struct OpenSession {
     /// Time limits the worker enforces on its own (so they hold even if the coordinator is
     /// gone).
     pub limits: SessionLimits,
+    /// Simulator options of the plan line as JSON (randomisation, cameras); empty = the
+    /// simulator's defaults.
+    pub env_options: String,
 }
 
 /// The time limits of one session, on the wall clock (ns since the Unix epoch).

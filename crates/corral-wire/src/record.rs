@@ -115,6 +115,18 @@ pub struct Step {
     pub success: bool,
     /// Camera frames taken at this tick, by camera name; may be empty.
     pub images: Vec<CameraImage>,
+    /// Poses of the task's objects (cube, target, goal, distractors …) at this tick, before the
+    /// action was applied; empty for tasks without objects.
+    pub objects: Vec<ObjectState>,
+}
+
+/// The pose of one named object of the scene.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ObjectState {
+    /// Object name as the task declares it, e.g. `cube`, `goal`, `distractor-0`.
+    pub name: String,
+    /// Pose in the robot's base frame.
+    pub pose: Pose,
 }
 
 /// How an episode ended.
@@ -200,4 +212,11 @@ pub struct EpisodeMeta {
     pub joint_names: Vec<String>,
     /// The embodiment's native action space.
     pub action_space: ActionSpace,
+    /// The simulator configuration the episode ran with (task, embodiment, randomisation,
+    /// cameras) as JSON, so that it can be re-simulated from its seed and recorded actions;
+    /// empty if unknown.
+    pub env_config: String,
+    /// The worker stepped once per received action instead of on its clock, so wall-clock
+    /// rates say nothing about the episode.
+    pub lockstep: bool,
 }

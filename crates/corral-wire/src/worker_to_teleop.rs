@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::record::{CameraImage, EpisodeOutcome, GripperState, RobotState};
+use crate::record::{CameraImage, EpisodeOutcome, GripperState, ObjectState, RobotState};
 
 /// What the operator sees after each control tick, on `corral/v1/session/{session_id}/obs`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -31,6 +31,9 @@ pub struct Observation {
     pub success: bool,
     /// Whether this was the episode's last step.
     pub done: bool,
+    /// Poses of the task's objects after the step. Privileged simulator state: scripted
+    /// operators read it the way people read the camera image.
+    pub objects: Vec<ObjectState>,
 }
 
 /// Something happened in a session; on `corral/v1/session/{session_id}/event`, reliable.

@@ -216,7 +216,9 @@ fn open_session(
     if sessions.len() >= config.capacity as usize {
         return Err(format!("worker full ({} sessions)", config.capacity));
     }
-    let env = corral_sim::make_env(&a.task_id).map_err(|e| e.to_string())?;
+    let env = session::env_config(open)
+        .and_then(|c| corral_sim::build_env(&c))
+        .map_err(|e| e.to_string())?;
     let spec = env.spec().clone();
     if spec.embodiment != a.embodiment {
         return Err(format!(

@@ -116,7 +116,7 @@ pub(crate) struct Prepared {
 /// Builds the simulator and declares the session's keys.
 pub(crate) async fn open(ctx: SessionContext) -> Result<Prepared, WorkerError> {
     let sid = ctx.open.assignment.session_id.clone();
-    let env = corral_sim::make_env(&ctx.open.assignment.task_id)?;
+    let env = corral_sim::build_env(&env_config(&ctx.open)?)?;
     let ch = Channels {
         actions: ctx
             .bus
@@ -361,6 +361,9 @@ async fn run_episode(
     let episode_id = format!("{sid}-e{index:03}");
     let seed = ctx.open.seed_base.wrapping_add(u64::from(index));
     let spec = env.spec().clone();
+    let config_json = env_config(&ctx.open)
+        .map(|c| c.to_json())
+        .unwrap_or_default();
     let camera = spec.cameras.first().cloned();
     let start = env.reset(seed);
     event(
@@ -399,6 +402,7 @@ async fn run_episode(
         reward: 0.0,
         success: false,
         done: false,
+        objects: start.objects.clone(),
     };
     publish_obs(&ch.obs, last_obs.clone()).await;
 
@@ -554,6 +558,7 @@ async fn run_episode(
             reward: result.reward,
             success: result.success,
             done,
+            objects: result.observed.objects.clone(),
         };
         publish_obs(&ch.obs, last_obs.clone()).await;
         steps.push(Step {
@@ -574,6 +579,7 @@ async fn run_episode(
             reward: result.reward,
             success: result.success,
             images: image.take().into_iter().collect(),
+            objects: before.objects,
         });
         image = next_image;
         observed = result.observed;
@@ -605,6 +611,8 @@ async fn run_episode(
                 software_version: corral_wire::SOFTWARE_VERSION.to_string(),
                 joint_names: spec.joint_names.clone(),
                 action_space: spec.action_space.clone(),
+                env_config: config_json.clone(),
+                lockstep: a.lockstep,
             };
             event(
                 &ch.events,
@@ -628,4 +636,15 @@ async fn publish_obs(obs: &Publisher, observation: Observation) {
     if let Err(e) = obs.put(&Message::Observation(observation)).await {
         tracing::debug!(error = %e, "observation not sent");
     }
+}
+
+/// The simulator configuration of a session: its task and robot, with the plan line's options.
+pub(crate) fn env_config(
+    open: &OpenSession,
+) -> Result<corral_sim::EnvConfig, corral_sim::SimError> {
+    Ok(corral_sim::EnvConfig {
+        task_id: open.assignment.task_id.clone(),
+        embodiment: open.assignment.embodiment.clone(),
+        options: corral_sim::EnvOptions::from_json(&open.env_options)?,
+    })
 }

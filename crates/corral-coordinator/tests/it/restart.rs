@@ -93,6 +93,8 @@ async fn send_report(bus: &Bus, a: &Assignment, k: u32, committed: bool, success
             software_version: "test".into(),
             joint_names: vec![],
             action_space: a.action_space.clone(),
+            env_config: String::new(),
+            lockstep: false,
         },
     });
     assert_eq!(

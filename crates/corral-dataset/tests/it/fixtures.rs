@@ -7,7 +7,7 @@
 
 use corral_wire::record::{
     ActionKind, ActionSpace, CameraImage, EpisodeMeta, EpisodeOutcome, GripperState, ImageEncoding,
-    Pose, RobotState, Step, StepTimes,
+    ObjectState, Pose, RobotState, Step, StepTimes,
 };
 use corral_wire::teleop_to_worker::ActionPayload;
 use corral_wire::worker_to_archiver::EpisodeRecord;
@@ -196,6 +196,13 @@ pub fn episode(spec: &Spec<'_>) -> EpisodeRecord {
                 },
                 success: i + 1 == spec.steps && spec.success,
                 images,
+                objects: vec![ObjectState {
+                    name: "cube".into(),
+                    pose: Pose {
+                        position: [0.5, x, 0.02],
+                        orientation: [0.0, 0.0, 0.0, 1.0],
+                    },
+                }],
             }
         })
         .collect();
@@ -229,6 +236,8 @@ pub fn episode(spec: &Spec<'_>) -> EpisodeRecord {
                 high: vec![f64::INFINITY, 0.05, AWKWARD[0]],
                 names: vec!["dx".into(), "dy".into(), "dz".into()],
             },
+            env_config: r#"{"task_id":"pick-cube","embodiment":"franka"}"#.into(),
+            lockstep: false,
         },
         steps,
     }

@@ -11,7 +11,7 @@ use corral_wire::coordinator_to_worker::{
 };
 use corral_wire::record::{
     ActionKind, ActionSpace, CameraImage, EpisodeMeta, EpisodeOutcome, GripperState, ImageEncoding,
-    Pose, RobotState, Step, StepTimes,
+    ObjectState, Pose, RobotState, Step, StepTimes,
 };
 use corral_wire::teleop_to_coordinator::{Assignment, Join, JoinReply};
 use corral_wire::teleop_to_worker::{Action, ActionPayload, ControlCommand, SessionControl};
@@ -166,11 +166,13 @@ pub fn step() -> impl Strategy<Value = Step> {
             any::<bool>(),
             vec(camera_image(), 0..3),
         ),
+        vec(object_state(), 0..3),
     )
         .prop_map(
             |(
                 (episode_id, task_id, index, times, state),
                 (gripper, action_commanded, action_seq, action_executed, reward, success, images),
+                objects,
             )| Step {
                 episode_id,
                 task_id,
@@ -184,8 +186,13 @@ pub fn step() -> impl Strategy<Value = Step> {
                 reward,
                 success,
                 images,
+                objects,
             },
         )
+}
+
+pub fn object_state() -> impl Strategy<Value = ObjectState> {
+    (text(), pose()).prop_map(|(name, pose)| ObjectState { name, pose })
 }
 
 pub fn episode_meta() -> impl Strategy<Value = EpisodeMeta> {
@@ -207,12 +214,14 @@ pub fn episode_meta() -> impl Strategy<Value = EpisodeMeta> {
             texts(6),
             action_space(),
         ),
+        (text(), any::<bool>()),
     )
         .prop_map(
             |(
                 (episode_id, task_id, operator_id, proficiency, embodiment, instruction),
                 (control_rate_hz, seed, success, outcome, length, started_at_ns),
                 (ended_at_ns, session_id, worker_id, software_version, joint_names, action_space),
+                (env_config, lockstep),
             )| EpisodeMeta {
                 episode_id,
                 task_id,
@@ -232,6 +241,8 @@ pub fn episode_meta() -> impl Strategy<Value = EpisodeMeta> {
                 software_version,
                 joint_names,
                 action_space,
+                env_config,
+                lockstep,
             },
         )
 }
@@ -293,11 +304,13 @@ pub fn observation() -> impl Strategy<Value = Observation> {
             any::<bool>(),
             any::<bool>(),
         ),
+        vec(object_state(), 0..3),
     )
         .prop_map(
             |(
                 (session_id, episode_id, step, last_action_seq, episode_time_s, worker_wall_ns),
                 (state, gripper, image, reward, success, done),
+                objects,
             )| Observation {
                 session_id,
                 episode_id,
@@ -311,6 +324,7 @@ pub fn observation() -> impl Strategy<Value = Observation> {
                 reward,
                 success,
                 done,
+                objects,
             },
         )
 }
@@ -426,12 +440,13 @@ pub fn session_limits() -> impl Strategy<Value = SessionLimits> {
 }
 
 pub fn open_session() -> impl Strategy<Value = OpenSession> {
-    (assignment(), text(), any::<u64>(), session_limits()).prop_map(
-        |(assignment, proficiency, seed_base, limits)| OpenSession {
+    (assignment(), text(), any::<u64>(), session_limits(), text()).prop_map(
+        |(assignment, proficiency, seed_base, limits, env_options)| OpenSession {
             assignment,
             proficiency,
             seed_base,
             limits,
+            env_options,
         },
     )
 }
