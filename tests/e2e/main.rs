@@ -3,6 +3,9 @@
 //! - `multiprocess`: every role as its own `corral` process, as on several machines.
 //! - `inprocess`: roles as tasks of this test (each with its own Zenoh session), for tests that
 //!   need to reach inside: malformed bytes, invalid actions, an archiver that cannot write.
+//! - `replay`: every recorded episode re-simulates bit for bit (`corral replay`).
+//! - `kill9`: the archiver and a worker killed with SIGKILL while collecting; nothing lost or
+//!   doubled.
 //! - `checks`: the dataset assertions both share.
 
 // Tests unwrap by design.
@@ -11,4 +14,6 @@
 mod checks;
 mod faults;
 mod inprocess;
+mod kill9;
 mod multiprocess;
+mod replay;

@@ -15,6 +15,15 @@
 //! # Ok(()) }
 //! ```
 //!
+//! Every episode then goes through the validation gate ([`corral_dataset::validate`]). One that
+//! fails it is **committed in quarantine** (its `validation` tag says `quarantined`, with its
+//! reasons; kept, never dropped) and answered `Refused` with a reason starting
+//! `quarantined:` once it is durable. `Refused` is what makes both the worker and the
+//! coordinator treat it right with the existing protocol: the worker stops retrying and reports
+//! it as not committed, so the coordinator never counts it towards the plan (the archiver's own
+//! report says the same). A re-sent quarantined episode is recognised by its content hash and
+//! answered the same way.
+//!
 //! An episode that can never be stored (malformed, NaN, same id with other content) is answered
 //! `Refused`: permanent, the worker stops retrying it.
 //! If the dataset cannot be written (disk full, permissions), the archiver answers `Failed`
@@ -28,13 +37,21 @@ use std::path::PathBuf;
 use std::sync::mpsc as std_mpsc;
 
 use corral_bus::{Bus, BusConfig, keys};
-use corral_dataset::{CommitOutcome, DatasetError, DatasetSummary, DatasetWriter, WriterOptions};
+use corral_dataset::validate::{GateConfig, check_episode};
+use corral_dataset::{
+    CommitOutcome, CommitTags, DatasetError, DatasetSummary, DatasetWriter, Validation,
+    WriterOptions,
+};
 use corral_wire::Message;
 use corral_wire::worker_to_archiver::{CommitReply, EpisodeRecord};
 use thiserror::Error;
 use tokio::sync::oneshot;
 
 pub use check::check_structure;
+
+/// How the reason of a `Refused` reply to a commit starts when the episode was committed in
+/// quarantine (durable, kept, not counted), as opposed to refused and not stored.
+pub const QUARANTINED_PREFIX: &str = "quarantined:";
 
 /// Errors that stop the archiver.
 #[derive(Debug, Error)]
@@ -51,6 +68,12 @@ pub enum ArchiverError {
         #[source]
         source: DatasetError,
     },
+    /// A threshold of the validation gate is out of range.
+    #[error("invalid [archiver.validation] setting: {reason}")]
+    InvalidGate {
+        /// Which key and why.
+        reason: String,
+    },
     /// The writer thread is gone (it panicked or could not start).
     #[error("dataset writer thread stopped unexpectedly")]
     WriterGone,
@@ -65,6 +88,8 @@ pub struct ArchiverConfig {
     pub out_dir: PathBuf,
     /// Shard and chunk sizes.
     pub writer: WriterOptions,
+    /// Thresholds of the validation gate (`[archiver.validation]`).
+    pub gate: GateConfig,
 }
 
 impl ArchiverConfig {
@@ -74,6 +99,7 @@ impl ArchiverConfig {
             bus,
             out_dir,
             writer: WriterOptions::default(),
+            gate: GateConfig::default(),
         }
     }
 }
@@ -87,14 +113,81 @@ pub struct ArchiverReport {
     pub duplicates: u32,
     /// Episodes refused for their structure.
     pub refused: u32,
+    /// Episodes written in this run in quarantine (failed the validation gate).
+    pub quarantined: u32,
     /// The dataset after `finish`.
     pub summary: Option<DatasetSummary>,
+}
+
+/// What became of one episode: the decision of [`archive_episode`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Archived {
+    /// Passed the gate; durable now (`written`) or already committed with this content.
+    Committed {
+        /// Written by this call (`false`: already in the dataset).
+        written: bool,
+    },
+    /// Failed the gate; durable in quarantine now (`written`) or already committed.
+    Quarantined {
+        /// Written by this call.
+        written: bool,
+        /// The gate's findings, `code: detail` each.
+        reasons: Vec<String>,
+    },
+    /// Not stored: structurally malformed, content the dataset cannot hold (NaN), or the id is
+    /// taken by other content. Permanent.
+    Refused {
+        /// Why.
+        reason: String,
+    },
+}
+
+/// Checks, gates and commits one episode. `Err` only when the dataset cannot be written (the
+/// archiver stops then); everything about the episode itself is in [`Archived`].
+pub fn archive_episode(
+    writer: &mut DatasetWriter,
+    record: &EpisodeRecord,
+    gate: &GateConfig,
+) -> Result<Archived, DatasetError> {
+    let episode_id = &record.meta.episode_id;
+    if let Err(problems) = check_structure(record) {
+        return Ok(Archived::Refused {
+            reason: format!("malformed episode {episode_id}: {}", problems.join("; ")),
+        });
+    }
+    let report = check_episode(record, gate);
+    let validation = if report.passed() {
+        Validation::Passed
+    } else {
+        Validation::Quarantined(report.reasons())
+    };
+    let tags = CommitTags {
+        validation: validation.clone(),
+        ..CommitTags::default()
+    };
+    match writer.commit_with(record, &tags) {
+        Ok(outcome) => {
+            let written = outcome == CommitOutcome::Written;
+            Ok(match validation {
+                Validation::Passed => Archived::Committed { written },
+                Validation::Quarantined(reasons) => Archived::Quarantined { written, reasons },
+            })
+        }
+        // Same id with different content, or content the dataset cannot hold (NaN):
+        // permanent, so refused; the archiver keeps running.
+        Err(e @ (DatasetError::Conflict { .. } | DatasetError::InvalidEpisode { .. })) => {
+            Ok(Archived::Refused {
+                reason: e.to_string(),
+            })
+        }
+        Err(e) => Err(e),
+    }
 }
 
 enum Job {
     Commit(
         Box<EpisodeRecord>,
-        oneshot::Sender<Result<CommitOutcome, DatasetError>>,
+        oneshot::Sender<Result<Archived, DatasetError>>,
     ),
     Finish(oneshot::Sender<Result<DatasetSummary, DatasetError>>),
 }
@@ -110,14 +203,22 @@ pub async fn run(
         source,
     };
     // Open the dataset before joining the bus: an archiver that cannot write says so at once.
-    let writer = DatasetWriter::create_or_open(&config.out_dir, config.writer.clone())
+    config
+        .gate
+        .check()
+        .map_err(|reason| ArchiverError::InvalidGate { reason })?;
+    let mut writer = DatasetWriter::create_or_open(&config.out_dir, config.writer.clone())
         .map_err(dataset_err)?;
+    // Every shard carries the URDF and declaration of each robot in it, so the dataset says
+    // exactly which robot made each episode.
+    writer.set_embodiment_resolver(embodiment_definition);
+    let gate = config.gate.clone();
     // File I/O and fsync block: the writer lives on its own thread, fed by a bounded queue
     // (4 jobs; senders wait when it is full, so workers see backpressure, never loss).
     let (jobs_tx, jobs_rx) = std_mpsc::sync_channel::<Job>(4);
     let thread = std::thread::Builder::new()
         .name("dataset-writer".into())
-        .spawn(move || writer_thread(writer, jobs_rx))
+        .spawn(move || writer_thread(writer, &gate, jobs_rx))
         .map_err(|_| ArchiverError::WriterGone)?;
 
     let bus = Bus::open(&config.bus).await?;
@@ -146,15 +247,6 @@ pub async fn run(
             continue;
         };
         let episode_id = record.meta.episode_id.clone();
-        if let Err(problems) = check_structure(record) {
-            report.refused += 1;
-            tracing::warn!(episode = %episode_id, ?problems, "refusing a malformed episode");
-            // Permanent: re-sending the same bytes cannot help, so the answer is a refusal
-            // (`Refused`), not a retryable `Failed`.
-            let reason = format!("malformed episode {episode_id}: {}", problems.join("; "));
-            reply(request, Message::Refused { reason }).await;
-            continue;
-        }
         let (tx, rx) = oneshot::channel();
         let Message::EpisodeRecord(record) = request.message.clone() else {
             continue;
@@ -165,40 +257,52 @@ pub async fn run(
             break;
         }
         match rx.await {
-            Ok(Ok(outcome)) => {
-                let answer = match outcome {
-                    CommitOutcome::Written => {
+            Ok(Ok(archived)) => {
+                let (answer, committed) = match archived {
+                    Archived::Committed { written: true } => {
                         report.committed += 1;
                         tracing::info!(episode = %episode_id, "committed");
-                        CommitReply::Committed { episode_id }
+                        (
+                            Message::CommitReply(CommitReply::Committed { episode_id }),
+                            true,
+                        )
                     }
-                    CommitOutcome::AlreadyPresent => {
+                    Archived::Committed { written: false } => {
                         report.duplicates += 1;
-                        CommitReply::AlreadyCommitted { episode_id }
+                        (
+                            Message::CommitReply(CommitReply::AlreadyCommitted { episode_id }),
+                            true,
+                        )
+                    }
+                    Archived::Quarantined { written, reasons } => {
+                        if written {
+                            report.quarantined += 1;
+                        } else {
+                            report.duplicates += 1;
+                        }
+                        tracing::warn!(episode = %episode_id, ?reasons, "committed in quarantine");
+                        let reason = format!(
+                            "{QUARANTINED_PREFIX} episode {episode_id} is committed to the \
+                             dataset in quarantine and does not count: {}",
+                            reasons.join("; ")
+                        );
+                        (Message::Refused { reason }, false)
+                    }
+                    Archived::Refused { reason } => {
+                        report.refused += 1;
+                        tracing::warn!(episode = %episode_id, %reason, "refusing an episode");
+                        // Permanent: re-sending the same bytes cannot help, so the answer is a
+                        // refusal (`Refused`), not a retryable `Failed`.
+                        reply(request, Message::Refused { reason }).await;
+                        continue;
                     }
                 };
-                let report = corral_wire::worker_to_coordinator::EpisodeReport {
-                    meta,
-                    committed: true,
-                };
+                let report = corral_wire::worker_to_coordinator::EpisodeReport { meta, committed };
                 if reports.try_send(Message::EpisodeReport(report)).is_err() {
                     // The worker's own report still arrives; this one is the safety net.
                     tracing::warn!("coordinator report queue full; relying on the worker's report");
                 }
-                reply(request, Message::CommitReply(answer)).await;
-            }
-            Ok(Err(e @ (DatasetError::Conflict { .. } | DatasetError::InvalidEpisode { .. }))) => {
-                // Same id with different content, or content the dataset cannot hold (NaN):
-                // permanent, so refused; the archiver keeps running.
-                report.refused += 1;
-                tracing::warn!(episode = %episode_id, error = %e, "refusing an episode");
-                reply(
-                    request,
-                    Message::Refused {
-                        reason: e.to_string(),
-                    },
-                )
-                .await;
+                reply(request, answer).await;
             }
             Ok(Err(e)) => {
                 tracing::error!(episode = %episode_id, error = %e, "cannot write the dataset; stopping");
@@ -243,12 +347,12 @@ pub async fn run(
     Ok(report)
 }
 
-fn writer_thread(mut writer: DatasetWriter, jobs: std_mpsc::Receiver<Job>) {
+fn writer_thread(mut writer: DatasetWriter, gate: &GateConfig, jobs: std_mpsc::Receiver<Job>) {
     while let Ok(job) = jobs.recv() {
         match job {
             Job::Commit(record, reply) => {
                 let started = std::time::Instant::now();
-                let result = writer.commit(&record);
+                let result = archive_episode(&mut writer, &record, gate);
                 tracing::debug!(
                     episode = %record.meta.episode_id,
                     steps = record.steps.len(),
@@ -273,5 +377,38 @@ fn writer_thread(mut writer: DatasetWriter, jobs: std_mpsc::Receiver<Job>) {
 async fn reply(request: corral_bus::Request, message: Message) {
     if let Err(e) = request.reply(&message).await {
         tracing::warn!(error = %e, "commit reply not sent (the worker will retry)");
+    }
+}
+
+/// The definition of embodiment `name` as the simulator knows it (built in or registered):
+/// its URDF and its declaration as JSON. `None` for a robot the simulator does not know; the
+/// dataset then records what the episodes themselves say.
+pub fn embodiment_definition(name: &str) -> Option<corral_dataset::EmbodimentDefinition> {
+    let robot = corral_sim::embodiment::find(name).ok()?;
+    let declaration: toml::Value = toml::from_str(&robot.declaration_text).ok()?;
+    Some(corral_dataset::EmbodimentDefinition {
+        name: robot.name,
+        urdf: robot.urdf_text,
+        declaration_json: serde_json::to_string(&declaration).ok()?,
+    })
+}
+
+#[cfg(test)]
+mod embodiment_tests {
+    use super::embodiment_definition;
+
+    #[test]
+    fn known_robots_have_their_urdf_and_declaration() {
+        for name in ["franka", "ur5", "planar2", "pendulum", "cartpole"] {
+            let d = embodiment_definition(name).unwrap_or_else(|| panic!("{name}"));
+            assert_eq!(d.name, name);
+            assert!(d.urdf.contains("<robot"), "{name}");
+            let decl: serde_json::Value = serde_json::from_str(&d.declaration_json).unwrap();
+            assert!(
+                decl["joints"].as_array().is_some_and(|j| !j.is_empty()),
+                "{name}"
+            );
+        }
+        assert!(embodiment_definition("r2d2").is_none());
     }
 }

@@ -40,6 +40,8 @@ pub enum Command {
     Bench(BenchArgs),
     /// Ask the coordinator how collection stands: operators, plan progress, workers and load.
     Status(StatusArgs),
+    /// Re-simulate a recorded episode from its config, seed and actions and compare every step.
+    Replay(crate::replay::ReplayArgs),
 }
 
 /// How a role joins the bus; every flag overrides the config file's `[bus]`.
@@ -76,9 +78,15 @@ pub struct UpArgs {
     /// Sessions each worker hosts at once.
     #[arg(long, default_value_t = 4)]
     pub capacity: u32,
-    /// Tasks to collect, spread evenly (repeatable). Default: every task.
+    /// Task to collect, `TASK` or `TASK:EMBODIMENT` (repeatable); episodes are spread evenly.
+    /// Default: the pendulum swing-up and the cart-pole balance.
     #[arg(long = "task")]
     pub tasks: Vec<String>,
+    /// Tasks to collect as one comma-separated list, e.g.
+    /// `pendulum-swingup,lift:franka,reach:ur5`; `all` = every task on every embodiment the
+    /// simulator lists. Adds to `--task`.
+    #[arg(long = "tasks", value_delimiter = ',')]
+    pub task_list: Vec<String>,
     /// Dataset directory.
     #[arg(long, default_value = "data")]
     pub out: PathBuf,
@@ -142,9 +150,22 @@ pub struct TeleopArgs {
     /// Operator token (or CORRAL_TOKEN).
     #[arg(long, env = "CORRAL_TOKEN", hide_env_values = true)]
     pub token: Option<String>,
-    /// Scripted skill in [0, 1].
+    /// Scripted skill in [0, 1] (the older scale; sets the proficiency: 1 expert, from 0.75
+    /// better, from 0.5 okay, below worse). `--proficiency` wins.
     #[arg(long)]
     pub skill: Option<f64>,
+    /// How hard the scripted operator drives: gentle, nominal or aggressive.
+    #[arg(long)]
+    pub style: Option<String>,
+    /// How well the scripted operator drives: worse, okay, better or expert.
+    #[arg(long)]
+    pub proficiency: Option<String>,
+    /// Steps between an observation and the command answering it.
+    #[arg(long)]
+    pub reaction_delay: Option<u32>,
+    /// Perturb once per episode and let the expert recover (recovery demonstrations).
+    #[arg(long)]
+    pub recovery: bool,
     /// Stop after this many episodes.
     #[arg(long)]
     pub episodes: Option<u32>,
@@ -169,6 +190,22 @@ pub enum DatasetCommand {
         /// Dataset directory or one shard file.
         path: PathBuf,
     },
+    /// Re-run the validation gate on every episode and print the findings; exits non-zero if
+    /// any episode fails.
+    Validate(crate::dataset_cmd::ValidateArgs),
+    /// Per-dimension mean, std, min, max and quantiles of state, action and reward, from the
+    /// statistics stored with each episode.
+    Stats(crate::dataset_cmd::StatsArgs),
+    /// Merge datasets into a new one: unique ids, duplicates dropped, statistics carried over.
+    Merge(crate::dataset_cmd::MergeArgs),
+    /// Copy the episodes matching every given criterion into a new dataset.
+    Filter(crate::dataset_cmd::FilterArgs),
+    /// Keep every whole episode of damaged shards and report exactly what was lost.
+    Recover(crate::dataset_cmd::RecoverArgs),
+    /// Who collected what and how: per-operator success (Wilson 95 %), length, action
+    /// magnitude, jerk, rate and latency; style-bias flags, outlier episodes, plan completion,
+    /// quarantine reasons; optionally a self-contained HTML report with plots.
+    Audit(crate::audit_cmd::AuditArgs),
 }
 
 #[derive(Debug, Args)]
@@ -192,6 +229,16 @@ pub enum BenchWhich {
         #[arg(long, default_value_t = 50_000)]
         decisions: usize,
     },
+    /// Dataset ingest, merge and scan against baselines measured in the same run (raw
+    /// sequential write, naive JSON per episode, file copy, the PyPI `mcap` reader).
+    Dataset {
+        /// Episodes to write (split over two datasets for the merge).
+        #[arg(long, default_value_t = 200)]
+        episodes: usize,
+        /// Steps per episode, one 96×96 RGB camera frame each.
+        #[arg(long, default_value_t = 250)]
+        steps_per_episode: usize,
+    },
     /// Teleop round trip through corral vs raw Zenoh ping-pong at the same payload sizes.
     Rtt {
         /// Round trips to measure for each.
@@ -202,4 +249,6 @@ pub enum BenchWhich {
         #[arg(long = "task")]
         tasks: Vec<String>,
     },
+    /// Session density: how many sessions one worker process sustains at the control rate.
+    Sim(crate::bench_sim::SimArgs),
 }

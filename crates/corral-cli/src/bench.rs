@@ -39,6 +39,15 @@ pub async fn run(args: BenchArgs) -> anyhow::Result<()> {
             println!("target: p99 < 1 ms per decision");
             Ok(())
         }
+        BenchWhich::Dataset {
+            episodes,
+            steps_per_episode,
+        } => tokio::task::spawn_blocking(move || {
+            crate::bench_dataset::run(episodes, steps_per_episode)
+        })
+        .await
+        .context("the dataset benchmark panicked")?,
+        BenchWhich::Sim(args) => crate::bench_sim::run(args).await,
         BenchWhich::Rtt { samples, tasks } => {
             let tasks: Vec<String> = if tasks.is_empty() {
                 corral_sim::tasks().iter().map(|t| t.to_string()).collect()
@@ -62,14 +71,15 @@ fn payload_sizes(task: &str) -> anyhow::Result<(usize, usize)> {
         Some(cam) => Some(env.render(cam)?),
         None => None,
     };
-    let mut bot = corral_sim::scripted::ScriptedOperator::new(task, 1, 1.0)?;
+    let mut bot =
+        corral_sim::scripted::ScriptedOperator::expert(&corral_sim::EnvConfig::new(task), 1)?;
     let action = Message::Action(Action {
         session_id: "s1765728000000-1".into(),
         episode_id: "s1765728000000-1-e000".into(),
         operator_id: "bench".into(),
         seq: 1,
         sent_at_ns: corral_wire::unix_now_ns(),
-        payload: bot.act(&observed.state),
+        payload: bot.act(&observed),
     });
     let obs = Message::Observation(Observation {
         session_id: "s1765728000000-1".into(),
@@ -123,7 +133,7 @@ async fn rtt(samples: usize, task: &str) -> anyhow::Result<()> {
     let env = corral_sim::make_env(task)?;
     let spec = env.spec().clone();
     let _ = spec;
-    let plan = crate::up::plan_for(&[task.to_string()], 1_000_000)?;
+    let plan = crate::up::plan_for(&crate::up::task_mix(&[task.to_string()])?, 1_000_000)?;
     let archiver = tokio::spawn(corral_archiver::run(
         corral_archiver::ArchiverConfig::new(client(), dir.clone()),
         stop.clone().cancelled_owned(),

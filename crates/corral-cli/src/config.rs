@@ -55,13 +55,28 @@ pub struct CoordinatorSection {
 pub struct WorkerSection {
     pub id: Option<String>,
     pub capacity: Option<u32>,
+    /// Parent directory of the worker spools (relative to this file); each worker spools in
+    /// `<spool_dir>/<worker id>`. Default: `worker-spool` next to this file, or in the current
+    /// directory without a config file.
+    pub spool_dir: Option<PathBuf>,
+    /// Most bytes of episodes one worker's spool holds.
+    pub spool_max_bytes: Option<u64>,
+    /// Most episodes one worker's spool holds.
+    pub spool_max_episodes: Option<u32>,
+    /// How long one commit attempt may wait for the archiver, seconds.
+    pub commit_timeout_s: Option<f64>,
 }
+
+/// Parent of the worker spools when the config file names none.
+pub const DEFAULT_SPOOL_DIR: &str = "worker-spool";
 
 #[derive(Debug, Default, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ArchiverSection {
     pub out: Option<PathBuf>,
     pub shard_max_bytes: Option<u64>,
+    /// Thresholds of the validation gate; unset keys keep their defaults.
+    pub validation: Option<corral_dataset::validate::GateConfig>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -152,7 +167,11 @@ pub fn coordinator(args: &CoordinatorArgs, file: &FileConfig) -> anyhow::Result<
     let c = &file.coordinator;
     let plan = match (&c.plan_file, &c.plan) {
         (Some(path), None) => Plan::load(&file.resolve(path))?,
-        (None, Some(inline)) => Plan::from(inline.clone()),
+        (None, Some(inline)) => {
+            let plan = Plan::from(inline.clone());
+            plan.check_simulator()?;
+            plan
+        }
         (Some(_), Some(_)) => {
             bail!("give the coordinator either plan_file or [[coordinator.plan.tasks]], not both")
         }
@@ -183,6 +202,35 @@ pub fn worker(args: &WorkerArgs, file: &FileConfig) -> anyhow::Result<corral_wor
     if let Some(c) = args.capacity.or(file.worker.capacity) {
         cfg.capacity = c;
     }
+    let w = &file.worker;
+    let spool_root = file.resolve(
+        w.spool_dir
+            .as_deref()
+            .unwrap_or(Path::new(DEFAULT_SPOOL_DIR)),
+    );
+    // The id is checked by the worker; one that is not a plain name must not become a path.
+    if !corral_bus::keys::is_valid_id(&id) {
+        bail!("worker id `{id}` must be 1-128 letters, digits, `-`, `_` or `.`");
+    }
+    cfg.spool.dir = Some(spool_root.join(&id));
+    if let Some(max) = w.spool_max_bytes {
+        if max == 0 {
+            bail!("[worker] spool_max_bytes must be at least 1");
+        }
+        cfg.spool.max_bytes = max;
+    }
+    if let Some(max) = w.spool_max_episodes {
+        if max == 0 {
+            bail!("[worker] spool_max_episodes must be at least 1");
+        }
+        cfg.spool.max_episodes = max;
+    }
+    if let Some(t) = w.commit_timeout_s {
+        if !(t.is_finite() && t > 0.0 && t <= 3600.0) {
+            bail!("[worker] commit_timeout_s must be within (0, 3600], got {t}");
+        }
+        cfg.commit_timeout = std::time::Duration::from_secs_f64(t);
+    }
     Ok(cfg)
 }
 
@@ -200,6 +248,7 @@ pub fn archiver(
     if let Some(max) = file.archiver.shard_max_bytes {
         cfg.writer.shard_max_bytes = max;
     }
+    cfg.gate = crate::dataset_cmd::gate_config(file)?;
     Ok(cfg)
 }
 
@@ -216,14 +265,34 @@ pub fn bot(args: &TeleopArgs, file: &FileConfig) -> anyhow::Result<corral_teleop
     };
     let mut cfg =
         corral_teleop::BotConfig::new(&operator, &token, bus(&args.bus, file, client_default())?);
-    if let Some(s) = args.skill.or(t.skill) {
-        if !(0.0..=1.0).contains(&s) {
-            bail!("--skill must be within [0, 1], got {s}");
-        }
-        cfg.skill = s;
-    }
+    cfg.profile = operator_profile(args, t.skill)?;
     cfg.episodes = args.episodes;
     Ok(cfg)
+}
+
+/// The scripted operator's profile from `--style`, `--proficiency` (or the older `--skill`,
+/// else the file's `skill`), `--reaction-delay` and `--recovery`.
+pub fn operator_profile(
+    args: &TeleopArgs,
+    file_skill: Option<f64>,
+) -> anyhow::Result<corral_teleop::OperatorProfile> {
+    let mut profile = corral_teleop::OperatorProfile::expert();
+    if let Some(s) = args.skill.or(file_skill) {
+        profile.proficiency = corral_teleop::Proficiency::from_skill(s)
+            .map_err(|_| anyhow::anyhow!("--skill must be within [0, 1], got {s}"))?;
+    }
+    if let Some(p) = &args.proficiency {
+        profile.proficiency = p.parse().context("--proficiency")?;
+    }
+    if let Some(s) = &args.style {
+        profile.style = s.parse().context("--style")?;
+    }
+    if let Some(d) = args.reaction_delay {
+        profile.reaction_delay = d;
+    }
+    profile.recovery = args.recovery;
+    profile.validate().context("--reaction-delay")?;
+    Ok(profile)
 }
 
 fn host_name() -> Option<String> {
@@ -261,6 +330,72 @@ mod tests {
         let hash =
             corral_coordinator::TokenHash::parse(alice.token_hash.as_ref().unwrap()).unwrap();
         assert!(hash.verify("change-me-alice"));
+    }
+
+    #[test]
+    fn each_worker_spools_in_its_own_directory_under_the_configured_one() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("c.toml");
+        std::fs::write(
+            &path,
+            "[worker]\nspool_dir = \"spools\"\nspool_max_episodes = 3\nspool_max_bytes = 4096\ncommit_timeout_s = 2.5\n",
+        )
+        .unwrap();
+        let file = FileConfig::load(Some(&path)).unwrap();
+        let args = |id: &str| WorkerArgs {
+            bus: BusArgs::default(),
+            id: Some(id.into()),
+            capacity: None,
+        };
+        let w1 = worker(&args("w1"), &file).unwrap();
+        let w2 = worker(&args("w2"), &file).unwrap();
+        assert_eq!(w1.spool.dir, Some(dir.path().join("spools").join("w1")));
+        assert_eq!(w2.spool.dir, Some(dir.path().join("spools").join("w2")));
+        assert_eq!((w1.spool.max_episodes, w1.spool.max_bytes), (3, 4096));
+        assert_eq!(w1.commit_timeout, std::time::Duration::from_millis(2500));
+        let default = worker(&args("w3"), &FileConfig::default()).unwrap();
+        assert_eq!(
+            default.spool.dir,
+            Some(PathBuf::from(DEFAULT_SPOOL_DIR).join("w3"))
+        );
+        assert!(worker(&args("../up"), &FileConfig::default()).is_err());
+        // Without the key, the default is next to the config file too.
+        std::fs::write(&path, "[worker]\ncapacity = 2\n").unwrap();
+        let file = FileConfig::load(Some(&path)).unwrap();
+        assert_eq!(
+            worker(&args("w1"), &file).unwrap().spool.dir,
+            Some(dir.path().join(DEFAULT_SPOOL_DIR).join("w1"))
+        );
+        std::fs::write(&path, "[worker]\nspool_max_episodes = 0\n").unwrap();
+        let file = FileConfig::load(Some(&path)).unwrap();
+        assert!(worker(&args("w1"), &file).is_err());
+    }
+
+    #[test]
+    fn the_validation_gate_resolves_from_archiver_validation() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("c.toml");
+        let args = ArchiverArgs {
+            bus: BusArgs::default(),
+            out: None,
+        };
+        // The shipped file states the defaults.
+        let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/corral.toml");
+        let cfg = archiver(&args, &FileConfig::load(Some(&shipped)).unwrap()).unwrap();
+        assert_eq!(cfg.gate, corral_dataset::validate::GateConfig::default());
+        std::fs::write(
+            &path,
+            "[archiver.validation]\nmin_steps = 12\nmin_rate_fraction = 0.5\n",
+        )
+        .unwrap();
+        let cfg = archiver(&args, &FileConfig::load(Some(&path)).unwrap()).unwrap();
+        assert_eq!((cfg.gate.min_steps, cfg.gate.min_rate_fraction), (12, 0.5));
+        assert_eq!(cfg.gate.frozen_max_identical, 25);
+        std::fs::write(&path, "[archiver.validation]\nmin_rate_fraction = 2.0\n").unwrap();
+        let err = archiver(&args, &FileConfig::load(Some(&path)).unwrap()).unwrap_err();
+        assert!(err.to_string().contains("min_rate_fraction"), "{err}");
+        std::fs::write(&path, "[archiver.validation]\nmin_stepz = 3\n").unwrap();
+        assert!(FileConfig::load(Some(&path)).is_err());
     }
 
     #[test]

@@ -2,8 +2,13 @@
 //! config file into each role's validated config, call the role's `run`.
 
 mod args;
+mod audit_cmd;
 mod bench;
+mod bench_dataset;
+mod bench_sim;
 mod config;
+mod dataset_cmd;
+mod replay;
 mod status;
 mod up;
 
@@ -19,7 +24,11 @@ fn main() -> ExitCode {
     // `up` runs every role in one process: their per-episode logs would drown the summary.
     let quiet = matches!(
         cli.command,
-        Command::Up(_) | Command::Bench(_) | Command::Dataset(_) | Command::Status(_)
+        Command::Up(_)
+            | Command::Bench(_)
+            | Command::Dataset(_)
+            | Command::Status(_)
+            | Command::Replay(_)
     );
     init_logging(cli.verbose, quiet);
     // Zenoh needs a multi-threaded runtime (it panics on current_thread).
@@ -104,8 +113,8 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
                 .await
                 .context("archiver")?;
             eprintln!(
-                "archiver stopped: {} committed, {} duplicates, {} refused",
-                report.committed, report.duplicates, report.refused
+                "archiver stopped: {} committed, {} quarantined, {} duplicates, {} refused",
+                report.committed, report.quarantined, report.duplicates, report.refused
             );
             Ok(())
         }
@@ -124,8 +133,15 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
             println!("{info}");
             Ok(())
         }
+        Command::Dataset(DatasetCommand::Validate(args)) => dataset_cmd::validate(args, &file),
+        Command::Dataset(DatasetCommand::Stats(args)) => dataset_cmd::stats(args),
+        Command::Dataset(DatasetCommand::Merge(args)) => dataset_cmd::merge_cmd(args),
+        Command::Dataset(DatasetCommand::Filter(args)) => dataset_cmd::filter(args),
+        Command::Dataset(DatasetCommand::Recover(args)) => dataset_cmd::recover_cmd(args),
+        Command::Dataset(DatasetCommand::Audit(args)) => audit_cmd::run(args),
         Command::Bench(args) => bench::run(args).await,
         Command::Status(args) => status::run(args, &file).await,
+        Command::Replay(args) => replay::run(args),
     }
 }
 

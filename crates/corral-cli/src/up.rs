@@ -8,11 +8,84 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use corral_bus::{Bus, BusConfig};
 use corral_coordinator::{CoordinatorConfig, OperatorEntry, Plan, PlanCount, PlanRow, Progress};
-use corral_teleop::{BotConfig, BotReport, percentile};
+use corral_teleop::{BotConfig, BotReport, OperatorProfile, Proficiency, Style, percentile};
 use tokio::sync::watch;
 use tokio_util::sync::CancellationToken;
 
 use crate::args::UpArgs;
+
+/// What `up` collects when no `--task`/`--tasks` is given: the two classic-control tasks,
+/// quick enough for CI in a debug build.
+pub const DEFAULT_TASKS: [&str; 2] = [corral_sim::PENDULUM_SWINGUP, corral_sim::CARTPOLE_BALANCE];
+
+/// The `(task, embodiment)` pairs named by `--task` and `--tasks`: `TASK` (its default robot),
+/// `TASK:EMBODIMENT`, or `all` (every task on every embodiment the simulator lists). Nothing
+/// named: [`DEFAULT_TASKS`]. Duplicates are dropped; unknown pairs are errors.
+pub fn task_mix(names: &[String]) -> anyhow::Result<Vec<(String, String)>> {
+    let names: Vec<String> = if names.is_empty() {
+        DEFAULT_TASKS.iter().map(|s| s.to_string()).collect()
+    } else {
+        names.to_vec()
+    };
+    let mut out: Vec<(String, String)> = Vec::new();
+    let mut push = |pair: (String, String)| {
+        if !out.contains(&pair) {
+            out.push(pair);
+        }
+    };
+    for name in names.iter().map(|n| n.trim()).filter(|n| !n.is_empty()) {
+        if name == "all" {
+            for task in corral_sim::tasks() {
+                for e in corral_sim::embodiments_for(task).unwrap_or_default() {
+                    push((task.to_string(), e));
+                }
+            }
+            continue;
+        }
+        let (task, embodiment) = match name.split_once(':') {
+            Some((t, e)) => (t.to_string(), e.to_string()),
+            None => (name.to_string(), String::new()),
+        };
+        let Some(supported) = corral_sim::embodiments_for(&task) else {
+            bail!(
+                "unknown task `{task}`; known: {}",
+                corral_sim::tasks().join(", ")
+            );
+        };
+        let embodiment = if embodiment.is_empty() {
+            supported.first().cloned().unwrap_or_default()
+        } else if supported.contains(&embodiment) {
+            embodiment
+        } else {
+            bail!(
+                "task `{task}` does not run on `{embodiment}`; it runs on {}",
+                supported.join(", ")
+            );
+        };
+        push((task, embodiment));
+    }
+    if out.is_empty() {
+        bail!("no task to collect");
+    }
+    Ok(out)
+}
+
+/// The profile of embedded operator `i` (0-based): a spread of skill and style, as people
+/// differ — better/gentle, okay/aggressive, worse/nominal, then again.
+pub fn profile_for(i: usize) -> OperatorProfile {
+    let (proficiency, style) = [
+        (Proficiency::Better, Style::Gentle),
+        (Proficiency::Okay, Style::Aggressive),
+        (Proficiency::Worse, Style::Nominal),
+    ][i % 3];
+    OperatorProfile {
+        style,
+        proficiency,
+        // People lag their screen a little; the less skilled a little more.
+        reaction_delay: [0, 1, 1][i % 3],
+        recovery: false,
+    }
+}
 
 /// The plan `up` collects: `operators × episodes` spread evenly over the tasks.
 ///
@@ -21,14 +94,15 @@ use crate::args::UpArgs;
 /// asked for exactly `--episodes`, so `--operators N --episodes E` must yield exactly `N × E`
 /// episodes; counting successes would need an unknown number of extra takes, and a share cap
 /// could leave some operator's quota unfillable.
-pub fn plan_for(tasks: &[String], total: u32) -> anyhow::Result<Plan> {
+pub fn plan_for(tasks: &[(String, String)], total: u32) -> anyhow::Result<Plan> {
     if tasks.is_empty() {
         bail!("no task to collect");
     }
     let n = tasks.len() as u32;
     let mut out = Vec::new();
-    for (i, task) in tasks.iter().enumerate() {
-        let env = corral_sim::make_env(task).with_context(|| format!("task `{task}`"))?;
+    for (i, (task, embodiment)) in tasks.iter().enumerate() {
+        let env = corral_sim::build_env(&corral_sim::EnvConfig::on(task, embodiment))
+            .with_context(|| format!("task `{task}` on `{embodiment}`"))?;
         let spec = env.spec();
         // The first `total % n` tasks take one more.
         let target = total / n + u32::from((i as u32) < total % n);
@@ -52,11 +126,8 @@ pub async fn run(args: UpArgs) -> anyhow::Result<()> {
     if args.operators == 0 || args.episodes == 0 || args.workers == 0 || args.capacity == 0 {
         bail!("--operators, --episodes, --workers and --capacity must be at least 1");
     }
-    let tasks: Vec<String> = if args.tasks.is_empty() {
-        corral_sim::tasks().iter().map(|s| s.to_string()).collect()
-    } else {
-        args.tasks.clone()
-    };
+    let names: Vec<String> = args.tasks.iter().chain(&args.task_list).cloned().collect();
+    let tasks = task_mix(&names)?;
     let total = args.operators * args.episodes;
     let plan = plan_for(&tasks, total)?;
     let endpoint = match &args.listen {
@@ -65,11 +136,16 @@ pub async fn run(args: UpArgs) -> anyhow::Result<()> {
     };
     let started = Instant::now();
     eprintln!(
-        "corral up: router on {endpoint}; {} workers × {} slots; {} operators × {} episodes; dataset {}",
+        "corral up: router on {endpoint}; {} workers × {} slots; {} operators × {} episodes of {}; dataset {}",
         args.workers,
         args.capacity,
         args.operators,
         args.episodes,
+        tasks
+            .iter()
+            .map(|(t, e)| format!("{t}:{e}"))
+            .collect::<Vec<_>>()
+            .join(", "),
         args.out.display()
     );
 
@@ -96,7 +172,9 @@ pub async fn run(args: UpArgs) -> anyhow::Result<()> {
     for i in 0..args.operators {
         let id = format!("op{}", i + 1);
         let token = random_token(i);
-        let proficiency = ["better", "okay", "worse"][i as usize % 3];
+        // The registry's label is the profile's proficiency, so the dataset's tag says how the
+        // operator actually drove.
+        let proficiency = profile_for(i as usize).proficiency.as_str();
         entries.push(OperatorEntry::with_token(&id, &token, proficiency)?);
         operators.push((id, token));
     }
@@ -124,8 +202,7 @@ pub async fn run(args: UpArgs) -> anyhow::Result<()> {
     for (i, (id, token)) in operators.iter().enumerate() {
         let mut cfg = BotConfig::new(id, token, client());
         cfg.episodes = Some(args.episodes);
-        // Operators differ as people do: skill falls off with the proficiency label.
-        cfg.skill = [1.0, 0.8, 0.6][i % 3];
+        cfg.profile = profile_for(i);
         cfg.seed = i as u64 + 1;
         bots.push(tokio::spawn(corral_teleop::run_bot(
             cfg,
@@ -275,15 +352,54 @@ mod tests {
 
     #[test]
     fn the_plan_spreads_the_total_over_tasks() {
-        let tasks = vec![
-            "pendulum-swingup".to_string(),
-            "cartpole-balance".to_string(),
-        ];
+        let tasks = task_mix(&[]).unwrap();
+        assert_eq!(
+            tasks,
+            vec![
+                ("pendulum-swingup".to_string(), "pendulum".to_string()),
+                ("cartpole-balance".to_string(), "cartpole".to_string()),
+            ]
+        );
         let plan = plan_for(&tasks, 7).unwrap();
         let targets: Vec<u32> = plan.rows.iter().map(|t| t.target).collect();
         assert_eq!(plan.count, PlanCount::Committed);
         plan.validate().unwrap();
         assert_eq!(targets, vec![4, 3]);
-        assert!(plan_for(&["nope".to_string()], 3).is_err());
+        assert_eq!(plan.rows[1].control_rate_hz, 50.0);
+        assert!(plan_for(&[("nope".to_string(), String::new())], 3).is_err());
+    }
+
+    #[test]
+    fn the_task_mix_parses_lists_embodiments_and_all() {
+        let mix = task_mix(&[
+            "cartpole-balance:cartpole".into(),
+            "pendulum-swingup".into(),
+        ])
+        .unwrap();
+        assert_eq!(mix[0], ("cartpole-balance".into(), "cartpole".into()));
+        assert_eq!(mix[1], ("pendulum-swingup".into(), "pendulum".into()));
+        // `all` is every registered pair, once each.
+        let all = task_mix(&["all".into(), "pendulum-swingup".into()]).unwrap();
+        let want: usize = corral_sim::tasks()
+            .iter()
+            .map(|t| corral_sim::embodiments_for(t).unwrap().len())
+            .sum();
+        assert_eq!(all.len(), want);
+        assert!(plan_for(&all, 2 * want as u32).is_ok());
+        let e = task_mix(&["pendulum-swingup:cartpole".into()]).unwrap_err();
+        assert!(e.to_string().contains("does not run on"), "{e}");
+        assert!(task_mix(&["juggling".into()]).is_err());
+    }
+
+    #[test]
+    fn operators_get_a_spread_of_profiles() {
+        let p: Vec<OperatorProfile> = (0..3).map(profile_for).collect();
+        assert_eq!(
+            p.iter().map(|p| p.proficiency).collect::<Vec<_>>(),
+            vec![Proficiency::Better, Proficiency::Okay, Proficiency::Worse]
+        );
+        assert_eq!(p[0].style, Style::Gentle);
+        assert_eq!(p[1].style, Style::Aggressive);
+        assert_eq!(profile_for(3), p[0]);
     }
 }

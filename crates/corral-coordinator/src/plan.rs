@@ -15,9 +15,19 @@
 //! assert_eq!(plan.rows[0].cap_per_operator(), 4);
 //! ```
 //!
+//! A line may carry `[task.randomization]` and `[task.cameras]` tables: the simulator's
+//! [`corral_sim::EnvOptions`] in TOML (how episodes vary: lighting, clutter, start poses, camera
+//! jitter; what the cameras produce: size, depth). They are parsed into typed options at load
+//! (an unknown key or a bad value is an error naming its line and key) and sent to the worker
+//! with every session it opens, which builds its environment from them and records them in
+//! every episode's `env_config`.
+//!
 //! Validation happens on load; each error names the line of the `[[task]]` entry and the rule
-//! it breaks. Rules that need the registry (enough operators for `min_operators` and
-//! `max_share`) are checked by [`Plan::check_operators`] when the coordinator starts.
+//! it breaks. A file's lines are also checked against the simulator
+//! ([`Plan::check_simulator`]): the task must run on the embodiment, and `control_rate_hz` must
+//! be the environment's own rate. Rules that need the registry (enough operators for
+//! `min_operators` and `max_share`) are checked by [`Plan::check_operators`] when the
+//! coordinator starts.
 
 use std::collections::HashSet;
 use std::path::Path;
@@ -55,11 +65,13 @@ pub struct PlanRow {
     pub min_operators: u32,
     /// Largest share of `target` one operator may collect, in (0, 1].
     pub max_share: f64,
-    /// Recovery demonstrations wanted (the simulator perturbs the scene mid-episode). Recorded
-    /// and shown only: the simulator cannot perturb scenes yet, so none are produced or counted.
+    /// Recovery demonstrations wanted (the operator is driven off course mid-episode and
+    /// recovers). Recorded and shown only: the coordinator does not ask for or count them yet
+    /// (scripted operators produce them with `--recovery`).
     pub recovery_episodes: u32,
-    /// Randomisation settings, passed through as written. Not yet applied by the simulator.
-    pub randomization: toml::Table,
+    /// How the simulator varies this line's episodes and what its cameras produce, from the
+    /// `[task.randomization]` and `[task.cameras]` tables (defaults where absent).
+    pub options: corral_sim::EnvOptions,
     /// Control rate, Hz (the task's own).
     pub control_rate_hz: f64,
     /// Line of the entry in its file (1-based; 0 for plans built in code).
@@ -76,24 +88,25 @@ impl PlanRow {
             min_operators: 1,
             max_share: 1.0,
             recovery_episodes: 0,
-            randomization: toml::Table::new(),
+            options: corral_sim::EnvOptions::default(),
             control_rate_hz,
             line: 0,
         }
     }
 
-    /// The line's simulator options as the JSON workers take (`OpenSession::env_options`):
-    /// `{"randomization": {…}}` from the `[task.randomization]` table; empty when there is none.
+    /// The line's simulator options as the JSON workers take (`OpenSession::env_options`,
+    /// parsed there with [`corral_sim::EnvOptions::from_json`]).
     pub fn env_options_json(&self) -> String {
-        if self.randomization.is_empty() {
-            return String::new();
+        self.options.to_json()
+    }
+
+    /// The simulator configuration of this line's sessions.
+    pub fn env_config(&self) -> corral_sim::EnvConfig {
+        corral_sim::EnvConfig {
+            task_id: self.task_id.clone(),
+            embodiment: self.embodiment.clone(),
+            options: self.options.clone(),
         }
-        let mut options = serde_json::Map::new();
-        options.insert(
-            "randomization".to_owned(),
-            serde_json::to_value(&self.randomization).unwrap_or_default(),
-        );
-        serde_json::Value::Object(options).to_string()
     }
 
     /// Most episodes one operator may contribute: `floor(max_share × target)`.
@@ -179,8 +192,11 @@ struct RowRaw {
     max_share: f64,
     #[serde(default)]
     recovery_episodes: u32,
+    /// Typed here, so an unknown key or a wrong type is a parse error pointing at its line.
     #[serde(default)]
-    randomization: toml::Table,
+    randomization: Option<toml::Spanned<corral_sim::Randomization>>,
+    #[serde(default)]
+    cameras: Option<toml::Spanned<corral_sim::CameraOptions>>,
     control_rate_hz: f64,
 }
 
@@ -190,6 +206,40 @@ fn one() -> u32 {
 
 fn default_share() -> f64 {
     DEFAULT_MAX_SHARE
+}
+
+/// A simulator error as a plan message (its own text names the key).
+fn sim_reason(e: &corral_sim::SimError) -> String {
+    match e {
+        corral_sim::SimError::InvalidConfig { reason } => reason.clone(),
+        other => other.to_string(),
+    }
+}
+
+/// The line of the key a simulator message names (`randomization.light_intensity: …` →
+/// the `light_intensity = …` line of the table starting at byte `table_start`); the table's
+/// own line when the key is not written there.
+fn key_line(text: &str, table_start: usize, reason: &str) -> usize {
+    let header = line_of(text, table_start);
+    let key = reason
+        .split(':')
+        .next()
+        .and_then(|k| k.rsplit('.').next())
+        .unwrap_or_default()
+        .trim();
+    if key.is_empty() {
+        return header;
+    }
+    text.lines()
+        .enumerate()
+        .skip(header) // the lines after the header (`header` is 1-based)
+        .take_while(|(_, l)| !l.trim_start().starts_with('['))
+        .find(|(_, l)| {
+            l.trim_start()
+                .strip_prefix(key)
+                .is_some_and(|rest| rest.trim_start().starts_with('='))
+        })
+        .map_or(header, |(i, _)| i + 1)
 }
 
 fn line_of(text: &str, offset: usize) -> usize {
@@ -221,32 +271,86 @@ impl Plan {
             let line = e.span().map_or(0, |s| line_of(text, s.start));
             err(line, e.message().trim().to_string())
         })?;
-        let rows = raw
-            .task
-            .into_iter()
-            .map(|s| {
-                let line = line_of(text, s.span().start);
-                let r = s.into_inner();
-                PlanRow {
-                    task_id: r.task_id,
-                    embodiment: r.embodiment,
-                    target: r.target,
-                    min_operators: r.min_operators,
-                    max_share: r.max_share,
-                    recovery_episodes: r.recovery_episodes,
-                    randomization: r.randomization,
-                    control_rate_hz: r.control_rate_hz,
-                    line,
-                }
-            })
-            .collect();
+        let mut rows = Vec::new();
+        for s in raw.task {
+            let line = line_of(text, s.span().start);
+            let r = s.into_inner();
+            let mut options = corral_sim::EnvOptions::default();
+            if let Some(t) = r.randomization {
+                let start = t.span().start;
+                options.randomization = t.into_inner();
+                options.randomization.validate().map_err(|e| {
+                    let reason = sim_reason(&e);
+                    err(key_line(text, start, &reason), reason)
+                })?;
+            }
+            if let Some(t) = r.cameras {
+                let start = t.span().start;
+                options.cameras = t.into_inner();
+                options.cameras.validate().map_err(|e| {
+                    let reason = sim_reason(&e);
+                    err(key_line(text, start, &reason), reason)
+                })?;
+            }
+            rows.push(PlanRow {
+                task_id: r.task_id,
+                embodiment: r.embodiment,
+                target: r.target,
+                min_operators: r.min_operators,
+                max_share: r.max_share,
+                recovery_episodes: r.recovery_episodes,
+                options,
+                control_rate_hz: r.control_rate_hz,
+                line,
+            });
+        }
         let plan = Plan {
             count: raw.count,
             rows,
             origin: origin.to_string(),
         };
         plan.validate()?;
+        plan.check_simulator()?;
         Ok(plan)
+    }
+
+    /// Checks every line against the simulator: the task exists and runs on the line's
+    /// embodiment, the options build an environment, and `control_rate_hz` is that
+    /// environment's own rate (each line's environment is built once to read its spec).
+    pub fn check_simulator(&self) -> Result<(), CoordinatorError> {
+        for r in &self.rows {
+            let Some(supported) = corral_sim::embodiments_for(&r.task_id) else {
+                return Err(self.error(
+                    r,
+                    format!(
+                        "unknown task; the simulator has {}",
+                        corral_sim::tasks().join(", ")
+                    ),
+                ));
+            };
+            if !supported.contains(&r.embodiment) {
+                return Err(self.error(
+                    r,
+                    format!(
+                        "the task does not run on this embodiment; it runs on {}",
+                        supported.join(", ")
+                    ),
+                ));
+            }
+            let env = corral_sim::build_env(&r.env_config())
+                .map_err(|e| self.error(r, sim_reason(&e)))?;
+            let rate = env.spec().control_rate_hz;
+            if (r.control_rate_hz - rate).abs() > 1e-9 * rate.abs().max(1.0) {
+                return Err(self.error(
+                    r,
+                    format!(
+                        "control_rate_hz is {} but the environment runs at {rate} Hz",
+                        r.control_rate_hz
+                    ),
+                ));
+            }
+        }
+        Ok(())
     }
 
     fn error(&self, row: &PlanRow, message: String) -> CoordinatorError {
@@ -351,7 +455,13 @@ mod tests {
         Plan::from_toml(text, "t.toml").unwrap_err().to_string()
     }
 
-    const ROW: &str = "[[task]]\ntask_id = \"p\"\nembodiment = \"pendulum\"\ntarget = 10\ncontrol_rate_hz = 20.0\n";
+    const ROW: &str = "[[task]]\ntask_id = \"pendulum-swingup\"\nembodiment = \"pendulum\"\ntarget = 10\ncontrol_rate_hz = 20.0\n";
+    /// A second line that differs from [`ROW`] in its (task, embodiment).
+    fn other_row() -> String {
+        ROW.replace("pendulum-swingup", "cartpole-balance")
+            .replace("\"pendulum\"", "\"cartpole\"")
+            .replace("20.0", "50.0")
+    }
 
     #[test]
     fn the_shipped_plan_parses_with_defaults() {
@@ -372,16 +482,10 @@ mod tests {
 
     #[test]
     fn bad_plans_are_refused_naming_the_line_and_rule() {
-        let two = format!(
-            "count = \"successes\"\n\n{ROW}\n{}",
-            ROW.replace("\"p\"", "\"q\"")
-        );
+        let two = format!("count = \"successes\"\n\n{ROW}\n{}", other_row());
         let p = Plan::from_toml(&two, "t").unwrap();
         assert_eq!(p.rows[1].line, 9);
-        let zero = format!(
-            "{ROW}\n{}",
-            ROW.replace("\"p\"", "\"q\"").replace("10", "0")
-        );
+        let zero = format!("{ROW}\n{}", other_row().replace("10", "0"));
         let e = err(&zero);
         assert!(
             e.contains("line 7") && e.contains("target must be at least 1"),
@@ -401,6 +505,11 @@ mod tests {
         assert!(err(&ROW.replace("10", "10\nmax_share = 1.5")).contains("(0, 1]"));
         assert!(err(&ROW.replace("10", "3\nmin_operators = 4")).contains("min_operators"));
         assert!(err(&ROW.replace("20.0", "-1.0")).contains("control_rate_hz"));
+        assert!(err(&ROW.replace("20.0", "25.0")).contains("runs at 20 Hz"));
+        let e = err(&ROW.replace("\"pendulum\"", "\"cartpole\""));
+        assert!(e.contains("line 1") && e.contains("does not run on"), "{e}");
+        let e = err(&ROW.replace("pendulum-swingup", "juggling"));
+        assert!(e.contains("unknown task"), "{e}");
         assert!(err("count = \"all\"\n").contains("line 1"));
         assert!(err("").contains("no [[task]]"));
     }
@@ -418,12 +527,56 @@ mod tests {
     }
 
     #[test]
-    fn randomization_is_passed_through() {
-        let p = Plan::from_toml(
-            &format!("{ROW}[task.randomization]\nmass_scale = [0.8, 1.2]\n"),
-            "t",
-        )
-        .unwrap();
-        assert!(p.rows[0].randomization.contains_key("mass_scale"));
+    fn randomization_and_cameras_become_typed_options() {
+        let text = format!(
+            "{ROW}\n[task.randomization]\nlight_intensity = [0.8, 1.1]\ndistractors = [1, 2]\n\n[task.cameras]\nwidth = 64\ndepth = true\n"
+        );
+        let p = Plan::from_toml(&text, "t").unwrap();
+        let o = &p.rows[0].options;
+        assert_eq!(o.randomization.light_intensity, [0.8, 1.1]);
+        assert_eq!(o.randomization.distractors, [1, 2]);
+        // Keys not written keep their defaults.
+        assert_eq!(
+            o.randomization.camera_jitter_m,
+            corral_sim::Randomization::default().camera_jitter_m
+        );
+        assert_eq!(
+            (o.cameras.width, o.cameras.height, o.cameras.depth),
+            (64, 96, true)
+        );
+        // What the worker receives parses back to the same options.
+        let back = corral_sim::EnvOptions::from_json(&p.rows[0].env_options_json()).unwrap();
+        assert_eq!(&back, o);
+        // No tables: the simulator's defaults.
+        let plain = Plan::from_toml(ROW, "t").unwrap();
+        assert_eq!(plain.rows[0].options, corral_sim::EnvOptions::default());
+        assert_eq!(
+            corral_sim::EnvOptions::from_json(&plain.rows[0].env_options_json()).unwrap(),
+            corral_sim::EnvOptions::default()
+        );
+    }
+
+    #[test]
+    fn bad_options_name_the_line_and_the_key() {
+        // Unknown key: the parse error points at its own line.
+        let e = err(&format!(
+            "{ROW}[task.randomization]\nmass_scale = [0.8, 1.2]\n"
+        ));
+        assert!(e.contains("line 7") && e.contains("mass_scale"), "{e}");
+        let e = err(&format!("{ROW}[task.cameras]\nwidth = 64\nfov = 1.0\n"));
+        assert!(e.contains("line 8") && e.contains("fov"), "{e}");
+        // Wrong type.
+        let e = err(&format!("{ROW}[task.cameras]\ndepth = \"yes\"\n"));
+        assert!(e.contains("line 7"), "{e}");
+        // Out of range: the table's line and the key.
+        let e = err(&format!(
+            "{ROW}\n[task.randomization]\nlight_intensity = [1.5, 0.5]\n"
+        ));
+        assert!(
+            e.contains("line 8") && e.contains("randomization.light_intensity"),
+            "{e}"
+        );
+        let e = err(&format!("{ROW}[task.cameras]\ndepth = true\nwidth = 4\n"));
+        assert!(e.contains("line 8") && e.contains("cameras.width"), "{e}");
     }
 }

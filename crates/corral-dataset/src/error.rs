@@ -106,6 +106,21 @@ pub enum DatasetError {
         /// Hash of what was rebuilt from the shard.
         rebuilt: String,
     },
+
+    /// An audit report could not be rendered (a plot failed to draw).
+    #[error("cannot render the audit report: {reason}")]
+    Report {
+        /// What failed.
+        reason: String,
+    },
+
+    /// A command that writes a new dataset was given an output directory that already holds
+    /// files; it refuses rather than mix datasets.
+    #[error("the output directory {path} exists and is not empty; choose a new directory")]
+    OutputNotEmpty {
+        /// Output directory.
+        path: PathBuf,
+    },
 }
 
 impl DatasetError {

@@ -6,6 +6,8 @@ use std::path::PathBuf;
 
 use corral_wire::record::EpisodeMeta;
 
+use crate::writer::Validation;
+
 /// Summary counts of a dataset, from its episode metadata records (no message is decoded).
 #[derive(Debug, Clone, PartialEq)]
 pub struct DatasetInfo {
@@ -17,6 +19,13 @@ pub struct DatasetInfo {
     pub steps: u64,
     /// Episodes whose `success` tag is true.
     pub successes: u64,
+    /// Episodes that passed the validation gate.
+    pub passed: u64,
+    /// Episodes kept in quarantine.
+    pub quarantined: u64,
+    /// Quarantined episodes per defect code (the part of a reason before `:`); an episode with
+    /// several defects counts under each.
+    pub quarantine_reasons: BTreeMap<String, u64>,
     /// Episodes per operator id.
     pub operators: BTreeMap<String, u64>,
     /// Episodes per robot (embodiment).
@@ -50,6 +59,7 @@ impl DatasetInfo {
     pub(crate) fn from_episodes(
         path: PathBuf,
         episodes: &[EpisodeMeta],
+        validations: &[Validation],
         bytes_on_disk: u64,
         shards: Vec<ShardInfo>,
     ) -> Self {
@@ -58,6 +68,9 @@ impl DatasetInfo {
             episodes: episodes.len() as u64,
             steps: 0,
             successes: 0,
+            passed: 0,
+            quarantined: 0,
+            quarantine_reasons: BTreeMap::new(),
             operators: BTreeMap::new(),
             robots: BTreeMap::new(),
             tasks: BTreeMap::new(),
@@ -70,6 +83,23 @@ impl DatasetInfo {
             *info.operators.entry(e.operator_id.clone()).or_default() += 1;
             *info.robots.entry(e.embodiment.clone()).or_default() += 1;
             *info.tasks.entry(e.task_id.clone()).or_default() += 1;
+        }
+        for v in validations {
+            match v {
+                Validation::Passed => info.passed += 1,
+                Validation::Quarantined(reasons) => {
+                    info.quarantined += 1;
+                    let mut codes: Vec<&str> = reasons
+                        .iter()
+                        .map(|r| r.split(':').next().unwrap_or(r).trim())
+                        .collect();
+                    codes.sort_unstable();
+                    codes.dedup();
+                    for code in codes {
+                        *info.quarantine_reasons.entry(code.to_owned()).or_default() += 1;
+                    }
+                }
+            }
         }
         info
     }
@@ -129,6 +159,11 @@ impl fmt::Display for DatasetInfo {
             )?,
             None => writeln!(f, "success rate   -")?,
         }
+        writeln!(
+            f,
+            "validation     {} passed, {} quarantined",
+            self.passed, self.quarantined
+        )?;
         let unfinished = self.shards.iter().filter(|s| !s.finished).count();
         write!(
             f,
@@ -144,6 +179,9 @@ impl fmt::Display for DatasetInfo {
         table(f, "operator", &self.operators)?;
         table(f, "robot", &self.robots)?;
         table(f, "task", &self.tasks)?;
+        if !self.quarantine_reasons.is_empty() {
+            table(f, "quarantine reason", &self.quarantine_reasons)?;
+        }
         writeln!(f)?;
         writeln!(
             f,

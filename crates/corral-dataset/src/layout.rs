@@ -134,6 +134,15 @@ pub const STEP_JSON_SCHEMA: &str = r##"{
         },
         "required": ["name", "pose"]
       }
+    },
+    "action_std": {
+      "type": "object",
+      "description": "Standardized cross-embodiment action view (dataset-format.md 3.1.1): values [dx, dy, dz, rx, ry, rz, gripper] in m, rad and 0..1 in the base frame, and mask saying which are known (unknown values are 0)",
+      "properties": {
+        "values": { "type": "array", "items": { "type": "number" }, "minItems": 7, "maxItems": 7 },
+        "mask": { "type": "array", "items": { "type": "boolean" }, "minItems": 7, "maxItems": 7 }
+      },
+      "required": ["values", "mask"]
     }
   },
   "required": ["episode_id", "task_id", "instruction", "index", "times", "state", "gripper", "action_commanded", "action_seq", "action_executed", "reward", "success", "images"]
@@ -255,6 +264,10 @@ pub(crate) struct StepMessage {
     /// Absent in files written before objects were recorded.
     #[serde(default)]
     pub(crate) objects: Vec<ObjectJson>,
+    /// The standardized cross-embodiment action view ([`StandardAction`]); absent in files
+    /// written before it existed. Derived data: not part of the wire `Step` or the content hash.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub(crate) action_std: Option<ActionStdJson>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -466,6 +479,7 @@ impl StepMessage {
                     },
                 })
                 .collect(),
+            action_std: None,
         }
     }
 
@@ -491,6 +505,7 @@ impl StepMessage {
             success,
             images: _,
             objects,
+            action_std: _,
         } = self;
         Step {
             episode_id,
@@ -577,9 +592,12 @@ fn parse_outcome(s: &str) -> Option<EpisodeOutcome> {
     })
 }
 
-/// Value of the `validation` tag. Quality validation does not exist yet; every committed episode
-/// is stored as `passed`.
+/// Value of the `validation` tag of an episode that passed the validation gate (`validate.rs`).
+/// The writer replaces it with [`VALIDATION_QUARANTINED`] for a quarantined commit.
 pub(crate) const VALIDATION_PASSED: &str = "passed";
+/// Value of the `validation` tag of an episode kept in quarantine; its reasons are in the
+/// `validation_reasons` tag (a JSON array of strings).
+pub(crate) const VALIDATION_QUARANTINED: &str = "quarantined";
 
 /// The key/value map of an episode's metadata record.
 pub(crate) fn episode_tags(meta: &EpisodeMeta, content_hash: &str) -> BTreeMap<String, String> {
@@ -605,26 +623,6 @@ pub(crate) fn episode_tags(meta: &EpisodeMeta, content_hash: &str) -> BTreeMap<S
         env_config,
         lockstep,
     } = meta;
-    let ActionSpace {
-        kind,
-        low,
-        high,
-        names,
-    } = action_space;
-    let (kind, n) = match kind {
-        ActionKind::JointPositions => (KindJson::JointPositions, None),
-        ActionKind::EndEffectorDelta => (KindJson::EndEffectorDelta, None),
-        ActionKind::Gripper => (KindJson::Gripper, None),
-        ActionKind::Discrete { n } => (KindJson::Discrete, Some(*n)),
-        ActionKind::JointEfforts => (KindJson::JointEfforts, None),
-    };
-    let space = ActionSpaceJson {
-        kind,
-        n,
-        low: j64s(low),
-        high: j64s(high),
-        names: names.clone(),
-    };
     let mut t = BTreeMap::new();
     let mut put = |k: &str, v: String| {
         t.insert(k.to_owned(), v);
@@ -651,10 +649,7 @@ pub(crate) fn episode_tags(meta: &EpisodeMeta, content_hash: &str) -> BTreeMap<S
         "joint_names",
         serde_json::to_string(joint_names).unwrap_or_default(),
     );
-    put(
-        "action_space",
-        serde_json::to_string(&space).unwrap_or_default(),
-    );
+    put("action_space", action_space_json(action_space));
     put("env_config", env_config.clone());
     put("lockstep", lockstep.to_string());
     put("content_hash", content_hash.to_owned());
@@ -921,6 +916,606 @@ pub(crate) fn png_to_raw_rgb8(
     }
     buf.truncate(info.buffer_size());
     Ok(buf)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Joint states, the end-effector transform, embodiment definitions and the standardized action
+// view (docs/dataset-format.md §3.4–3.6 and §4.1).
+
+/// Topic of the joint states: one `corral.JointState` JSON message per step.
+pub const JOINT_STATES_TOPIC: &str = "/robot/joint_states";
+/// Schema name of the joint-state message. Foxglove's schemas have no joint state, so this one
+/// follows ROS `sensor_msgs/JointState` field for field.
+pub const JOINT_STATE_SCHEMA_NAME: &str = "corral.JointState";
+/// Topic of the base → end-effector transform (`foxglove.FrameTransforms`), present for steps
+/// whose state has an end-effector pose.
+pub const TF_TOPIC: &str = "/tf";
+/// `child_frame_id` of the end-effector transform (its parent is [`EE_POSE_FRAME`]).
+pub const EE_FRAME: &str = "ee";
+/// Prefix of the per-shard embodiment metadata records and URDF attachments.
+pub const EMBODIMENT_PREFIX: &str = "embodiment/";
+/// Media type of a URDF attachment.
+pub const URDF_MEDIA_TYPE: &str = "application/xml";
+/// Dimensions of the standardized action view: `[dx, dy, dz, rx, ry, rz, gripper]`.
+pub const STANDARD_ACTION_DIMS: usize = 7;
+
+/// JSON Schema of the joint-state message, as stored in the shard's `corral.JointState` schema
+/// record.
+pub const JOINT_STATE_JSON_SCHEMA: &str = r##"{
+  "$schema": "https://json-schema.org/draft/2020-12/schema",
+  "title": "corral.JointState",
+  "description": "Joint states of one step, field for field like ROS sensor_msgs/JointState (Foxglove's schemas have none). Floats as in corral.Step: +/-infinity are the strings \"inf\" and \"-inf\".",
+  "type": "object",
+  "properties": {
+    "timestamp": {
+      "type": "object",
+      "description": "The step's worker_wall_ns (= log_time) as seconds and nanoseconds",
+      "properties": {
+        "sec": { "type": "integer", "minimum": 0 },
+        "nsec": { "type": "integer", "minimum": 0, "maximum": 999999999 }
+      },
+      "required": ["sec", "nsec"]
+    },
+    "frame_id": { "type": "string", "description": "Always base" },
+    "name": { "type": "array", "items": { "type": "string" }, "description": "Joint names, in the episode's joint_names order" },
+    "position": { "type": "array", "items": { "type": "number" }, "description": "rad or m, same order as name" },
+    "velocity": { "type": "array", "items": { "type": "number" }, "description": "rad/s or m/s, same order as name" },
+    "effort": { "type": "array", "items": { "type": "number" }, "description": "N·m or N per joint: the executed efforts when the embodiment is effort-driven with one actuator per joint, else empty" }
+  },
+  "required": ["timestamp", "frame_id", "name", "position", "velocity", "effort"]
+}
+"##;
+
+/// What the dataset stores about an embodiment, once per shard that uses it: its URDF (as an
+/// MCAP attachment `embodiment/<name>.urdf`) and its declaration (in the metadata record
+/// `embodiment/<name>`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct EmbodimentDefinition {
+    /// Embodiment name, as in `EpisodeMeta::embodiment`.
+    pub name: String,
+    /// The URDF text.
+    pub urdf: String,
+    /// The embodiment's declaration as JSON (joints, actuators, cameras, …), stored verbatim.
+    pub declaration_json: String,
+}
+
+/// Looks up the definition of an embodiment by name; `None` if unknown (the writer then stores
+/// what the episode itself says: joint names and action space).
+pub type EmbodimentResolver = Box<dyn Fn(&str) -> Option<EmbodimentDefinition> + Send>;
+
+/// The metadata record name of an embodiment.
+pub fn embodiment_metadata_name(name: &str) -> String {
+    format!("{EMBODIMENT_PREFIX}{name}")
+}
+
+/// The attachment name of an embodiment's URDF.
+pub fn embodiment_attachment_name(name: &str) -> String {
+    format!("{EMBODIMENT_PREFIX}{name}.urdf")
+}
+
+/// The `action_space` JSON of episode tags and embodiment records.
+fn action_space_json(space: &ActionSpace) -> String {
+    let (kind, n) = match space.kind {
+        ActionKind::JointPositions => (KindJson::JointPositions, None),
+        ActionKind::EndEffectorDelta => (KindJson::EndEffectorDelta, None),
+        ActionKind::Gripper => (KindJson::Gripper, None),
+        ActionKind::Discrete { n } => (KindJson::Discrete, Some(n)),
+        ActionKind::JointEfforts => (KindJson::JointEfforts, None),
+    };
+    let json = ActionSpaceJson {
+        kind,
+        n,
+        low: j64s(&space.low),
+        high: j64s(&space.high),
+        names: space.names.clone(),
+    };
+    // A struct of plain fields cannot fail to serialise; the fallback keeps this total.
+    serde_json::to_string(&json).unwrap_or_default()
+}
+
+/// The key/value map of an embodiment's metadata record: from its definition when one is
+/// known, and always the joint names and action space the episode was recorded with.
+pub(crate) fn embodiment_tags(
+    meta: &EpisodeMeta,
+    definition: Option<&EmbodimentDefinition>,
+) -> BTreeMap<String, String> {
+    let mut t = BTreeMap::new();
+    t.insert("name".to_owned(), meta.embodiment.clone());
+    t.insert(
+        "joint_names".to_owned(),
+        serde_json::to_string(&meta.joint_names).unwrap_or_default(),
+    );
+    t.insert(
+        "action_space".to_owned(),
+        action_space_json(&meta.action_space),
+    );
+    match definition {
+        Some(d) => {
+            t.insert("source".to_owned(), "definition".to_owned());
+            t.insert("declaration".to_owned(), d.declaration_json.clone());
+            t.insert(
+                "urdf_attachment".to_owned(),
+                embodiment_attachment_name(&meta.embodiment),
+            );
+        }
+        None => {
+            t.insert("source".to_owned(), "episode".to_owned());
+        }
+    }
+    t
+}
+
+/// `{sec, nsec}` of a wall-clock time.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+pub(crate) struct TimeJson {
+    sec: u64,
+    nsec: u32,
+}
+
+/// The JSON message on [`JOINT_STATES_TOPIC`].
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(crate) struct JointStateMessage {
+    timestamp: TimeJson,
+    frame_id: String,
+    name: Vec<String>,
+    position: Vec<J64>,
+    velocity: Vec<J64>,
+    effort: Vec<J64>,
+}
+
+/// The joint-state message of a step: positions and velocities from its state; efforts are the
+/// executed action when the embodiment is effort-driven with one actuator per joint (its action
+/// names are its joint names), else empty.
+pub(crate) fn joint_state(step: &Step, meta: &EpisodeMeta) -> JointStateMessage {
+    let wall = step.times.worker_wall_ns;
+    let per_joint_efforts = meta.action_space.kind == ActionKind::JointEfforts
+        && meta.action_space.names == meta.joint_names
+        && step.action_executed.len() == meta.joint_names.len();
+    JointStateMessage {
+        timestamp: TimeJson {
+            sec: wall / 1_000_000_000,
+            nsec: (wall % 1_000_000_000) as u32,
+        },
+        frame_id: EE_POSE_FRAME.to_owned(),
+        name: meta.joint_names.clone(),
+        position: j64s(&step.state.joint_positions),
+        velocity: j64s(&step.state.joint_velocities),
+        effort: if per_joint_efforts {
+            j64s(&step.action_executed)
+        } else {
+            Vec::new()
+        },
+    }
+}
+
+/// The base → end-effector transform of a step whose state has an end-effector pose.
+pub(crate) fn frame_transforms(step: &Step) -> Option<foxglove::messages::FrameTransforms> {
+    let pose = step.state.ee_pose.as_ref()?;
+    let [x, y, z] = pose.position;
+    let [qx, qy, qz, qw] = pose.orientation;
+    Some(foxglove::messages::FrameTransforms {
+        transforms: vec![foxglove::messages::FrameTransform {
+            timestamp: timestamp(step.times.worker_wall_ns),
+            parent_frame_id: EE_POSE_FRAME.to_owned(),
+            child_frame_id: EE_FRAME.to_owned(),
+            translation: Some(foxglove::messages::Vector3 { x, y, z }),
+            rotation: Some(foxglove::messages::Quaternion {
+                x: qx,
+                y: qy,
+                z: qz,
+                w: qw,
+            }),
+        }],
+    })
+}
+
+/// The standardized cross-embodiment action view of one step: `values` =
+/// `[dx, dy, dz, rx, ry, rz, gripper]` (m, m, m, rad, rad, rad, 0 open … 1 closed) in the base
+/// frame, and `mask[k]` saying whether `values[k]` is known (a masked-out value is `0.0`).
+///
+/// * For an `EndEffectorDelta` action: the commanded translation and rotation (axis-angle).
+/// * For any other action, or none yet: the realized end-effector motion from this step's
+///   `ee_pose` to the next step's: `d = p(i+1) − p(i)`, and `r` the axis-angle vector of
+///   `q(i+1) · q(i)⁻¹` (the rotation that, applied in the base frame, takes this orientation to
+///   the next), with the angle in [0, π]. Masked out on the last step, and where either pose is
+///   missing or not finite.
+/// * `gripper`: the command's gripper value (an `EndEffectorDelta`'s `gripper`, or a `Gripper`
+///   action's value) when the step's state has a gripper; masked out otherwise.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StandardAction {
+    /// `[dx, dy, dz, rx, ry, rz, gripper]`.
+    pub values: [f64; STANDARD_ACTION_DIMS],
+    /// Which values are known.
+    pub mask: [bool; STANDARD_ACTION_DIMS],
+}
+
+impl StandardAction {
+    /// Every dimension unknown.
+    pub const UNKNOWN: StandardAction = StandardAction {
+        values: [0.0; STANDARD_ACTION_DIMS],
+        mask: [false; STANDARD_ACTION_DIMS],
+    };
+}
+
+/// The [`StandardAction`] of `steps[i]` (all unknown if `i` is out of range).
+pub fn standard_action(steps: &[Step], i: usize) -> StandardAction {
+    let mut out = StandardAction::UNKNOWN;
+    let Some(step) = steps.get(i) else {
+        return out;
+    };
+    let has_gripper = step.gripper.is_some();
+    let mut set_motion = |d: [f64; 3], r: [f64; 3]| {
+        if d.iter().chain(r.iter()).all(|v| v.is_finite()) {
+            out.values[..3].copy_from_slice(&d);
+            out.values[3..6].copy_from_slice(&r);
+            out.mask[..6].fill(true);
+        }
+    };
+    let gripper = match &step.action_commanded {
+        Some(ActionPayload::EndEffectorDelta {
+            translation,
+            rotation,
+            gripper,
+        }) => {
+            set_motion(*translation, *rotation);
+            *gripper
+        }
+        other => {
+            let next = steps.get(i + 1).and_then(|n| n.state.ee_pose.as_ref());
+            if let (Some(a), Some(b)) = (step.state.ee_pose.as_ref(), next)
+                && let Some(r) = rotation_between(a.orientation, b.orientation)
+            {
+                let d = [
+                    b.position[0] - a.position[0],
+                    b.position[1] - a.position[1],
+                    b.position[2] - a.position[2],
+                ];
+                set_motion(d, r);
+            }
+            match other {
+                Some(ActionPayload::Gripper(g)) => Some(*g),
+                _ => None,
+            }
+        }
+    };
+    if let Some(g) = gripper
+        && has_gripper
+        && g.is_finite()
+    {
+        out.values[6] = g;
+        out.mask[6] = true;
+    }
+    out
+}
+
+/// The axis-angle vector (rad) of `b · a⁻¹` for unit quaternions `[x, y, z, w]`, or `None` if
+/// either is zero or not finite. Both are normalised first.
+fn rotation_between(a: [f64; 4], b: [f64; 4]) -> Option<[f64; 3]> {
+    let unit = |q: [f64; 4]| {
+        let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+        (n.is_finite() && n > 0.0).then(|| q.map(|v| v / n))
+    };
+    let [ax, ay, az, aw] = unit(a)?;
+    let [bx, by, bz, bw] = unit(b)?;
+    // b ⊗ conj(a), Hamilton product.
+    let (cx, cy, cz, cw) = (-ax, -ay, -az, aw);
+    let mut w = bw * cw - bx * cx - by * cy - bz * cz;
+    let mut x = bw * cx + bx * cw + by * cz - bz * cy;
+    let mut y = bw * cy - bx * cz + by * cw + bz * cx;
+    let mut z = bw * cz + bx * cy - by * cx + bz * cw;
+    if w < 0.0 {
+        // The same rotation; this sign gives the angle in [0, π].
+        (w, x, y, z) = (-w, -x, -y, -z);
+    }
+    let s = (x * x + y * y + z * z).sqrt();
+    if s < 1e-12 {
+        // sin(θ/2) ≈ θ/2: the vector part is half the rotation vector.
+        return Some([2.0 * x, 2.0 * y, 2.0 * z]);
+    }
+    let angle = 2.0 * s.atan2(w);
+    Some([x / s * angle, y / s * angle, z / s * angle])
+}
+
+/// [`StandardAction`] in the step record (`action_std`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(crate) struct ActionStdJson {
+    values: [J64; STANDARD_ACTION_DIMS],
+    mask: [bool; STANDARD_ACTION_DIMS],
+}
+
+impl From<StandardAction> for ActionStdJson {
+    fn from(a: StandardAction) -> Self {
+        ActionStdJson {
+            values: a.values.map(J64),
+            mask: a.mask,
+        }
+    }
+}
+
+impl StepMessage {
+    /// Sets the standardized action view of the record.
+    pub(crate) fn with_action_std(mut self, action: StandardAction) -> Self {
+        self.action_std = Some(action.into());
+        self
+    }
+}
+
+#[cfg(test)]
+mod format_pieces_tests {
+    use super::*;
+    use crate::fixtures;
+
+    fn pose(p: [f64; 3], q: [f64; 4]) -> Option<Pose> {
+        Some(Pose {
+            position: p,
+            orientation: q,
+        })
+    }
+
+    fn steps_with(actions: Vec<Option<ActionPayload>>, poses: Vec<Option<Pose>>) -> Vec<Step> {
+        let mut steps = fixtures::full_episode("s1-e000", actions.len() as u32).steps;
+        for ((step, action), pose) in steps.iter_mut().zip(actions).zip(poses) {
+            step.action_commanded = action;
+            step.state.ee_pose = pose;
+        }
+        steps
+    }
+
+    fn close(a: &[f64], b: &[f64]) -> bool {
+        a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-12)
+    }
+
+    #[test]
+    fn end_effector_delta_is_the_command_itself() {
+        let cmd = |g| {
+            Some(ActionPayload::EndEffectorDelta {
+                translation: [0.01, -0.02, 0.03],
+                rotation: [0.1, 0.0, -0.2],
+                gripper: g,
+            })
+        };
+        let p = pose([0.3, 0.0, 0.2], [0.0, 0.0, 0.0, 1.0]);
+        let mut steps = steps_with(vec![cmd(Some(0.75)), cmd(None)], vec![p, p]);
+        steps[0].gripper = Some(corral_wire::record::GripperState {
+            width_m: 0.04,
+            force_n: 0.0,
+        });
+        steps[1].gripper = steps[0].gripper;
+        let a = standard_action(&steps, 0);
+        assert_eq!(a.values, [0.01, -0.02, 0.03, 0.1, 0.0, -0.2, 0.75]);
+        assert_eq!(a.mask, [true; 7]);
+        // The last step still has its command; a command without gripper masks the gripper.
+        let b = standard_action(&steps, 1);
+        assert_eq!(b.mask, [true, true, true, true, true, true, false]);
+        assert_eq!(b.values[6], 0.0);
+        // Without a gripper in the state, a gripper command is masked out.
+        steps[0].gripper = None;
+        assert!(!standard_action(&steps, 0).mask[6]);
+    }
+
+    #[test]
+    fn other_kinds_use_the_realized_end_effector_motion() {
+        let half = std::f64::consts::FRAC_1_SQRT_2;
+        // From identity to 90° about z, moving +0.1 in x and −0.05 in z.
+        let poses = vec![
+            pose([0.3, 0.0, 0.2], [0.0, 0.0, 0.0, 1.0]),
+            pose([0.4, 0.0, 0.15], [0.0, 0.0, half, half]),
+            pose([0.4, 0.0, 0.15], [0.0, 0.0, half, half]),
+        ];
+        for action in [
+            Some(ActionPayload::JointEfforts(vec![0.5])),
+            Some(ActionPayload::JointPositions(vec![0.1, 0.2])),
+            Some(ActionPayload::Discrete(2)),
+            None,
+        ] {
+            let steps = steps_with(vec![action.clone(); 3], poses.clone());
+            let a = standard_action(&steps, 0);
+            assert!(
+                close(
+                    &a.values,
+                    &[0.1, 0.0, -0.05, 0.0, 0.0, std::f64::consts::FRAC_PI_2, 0.0]
+                ),
+                "{action:?}: {a:?}"
+            );
+            assert_eq!(a.mask, [true, true, true, true, true, true, false]);
+            // No motion between equal poses; the last step has no next pose.
+            let b = standard_action(&steps, 1);
+            assert!(close(&b.values, &[0.0; 7]) && b.mask[..6] == [true; 6]);
+            assert_eq!(standard_action(&steps, 2), StandardAction::UNKNOWN);
+        }
+    }
+
+    #[test]
+    fn the_rotation_takes_the_short_way_and_ignores_quaternion_sign() {
+        // q and −q are the same orientation: no rotation.
+        let r = rotation_between([0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, -1.0]).unwrap();
+        assert!(close(&r, &[0.0; 3]), "{r:?}");
+        // 270° about +x is 90° about −x.
+        let a = 3.0 * std::f64::consts::FRAC_PI_4;
+        let r = rotation_between([0.0, 0.0, 0.0, 1.0], [a.sin(), 0.0, 0.0, a.cos()]).unwrap();
+        assert!(
+            close(&r, &[-std::f64::consts::FRAC_PI_2, 0.0, 0.0]),
+            "{r:?}"
+        );
+        // Composition is in the base frame: from 90° about z, a further 90° about x.
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        let qa = [0.0, 0.0, h, h];
+        let qx = [h, 0.0, 0.0, h];
+        // qb = qx ⊗ qa
+        let qb = [
+            qx[3] * qa[0] + qx[0] * qa[3] + qx[1] * qa[2] - qx[2] * qa[1],
+            qx[3] * qa[1] - qx[0] * qa[2] + qx[1] * qa[3] + qx[2] * qa[0],
+            qx[3] * qa[2] + qx[0] * qa[1] - qx[1] * qa[0] + qx[2] * qa[3],
+            qx[3] * qa[3] - qx[0] * qa[0] - qx[1] * qa[1] - qx[2] * qa[2],
+        ];
+        let r = rotation_between(qa, qb).unwrap();
+        assert!(close(&r, &[std::f64::consts::FRAC_PI_2, 0.0, 0.0]), "{r:?}");
+        assert!(rotation_between([0.0; 4], qa).is_none());
+    }
+
+    #[test]
+    fn no_pose_masks_the_motion_and_a_gripper_action_sets_the_gripper() {
+        let g = Some(ActionPayload::Gripper(0.25));
+        let mut steps = steps_with(vec![g.clone(), g], vec![None, None]);
+        for s in &mut steps {
+            s.gripper = Some(corral_wire::record::GripperState {
+                width_m: 0.02,
+                force_n: 1.0,
+            });
+        }
+        let a = standard_action(&steps, 0);
+        assert_eq!(a.mask, [false, false, false, false, false, false, true]);
+        assert_eq!(a.values, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.25]);
+        // No gripper in the state: nothing known at all.
+        let steps = steps_with(vec![Some(ActionPayload::Gripper(0.25))], vec![None]);
+        let mut steps = steps;
+        steps[0].gripper = None;
+        assert_eq!(standard_action(&steps, 0), StandardAction::UNKNOWN);
+    }
+
+    #[test]
+    fn joint_state_schema_is_valid_json_and_declares_every_field() {
+        let schema: serde_json::Value = serde_json::from_str(JOINT_STATE_JSON_SCHEMA).unwrap();
+        let episode = fixtures::full_episode("s1-e000", 3);
+        let message = joint_state(&episode.steps[0], &episode.meta);
+        let value = serde_json::to_value(&message).unwrap();
+        for (k, _) in value.as_object().unwrap() {
+            assert!(
+                schema["properties"][k].is_object(),
+                "{k} is not in the schema"
+            );
+        }
+        for k in schema["required"].as_array().unwrap() {
+            assert!(value.get(k.as_str().unwrap()).is_some(), "{k} missing");
+        }
+        assert_eq!(
+            value["name"],
+            serde_json::to_value(&episode.meta.joint_names).unwrap()
+        );
+        let wall = episode.steps[0].times.worker_wall_ns;
+        assert_eq!(value["timestamp"]["sec"], wall / 1_000_000_000);
+        assert_eq!(value["timestamp"]["nsec"], wall % 1_000_000_000);
+    }
+
+    /// Each shard holds one `embodiment/<name>` record per embodiment (before its first
+    /// episode), with the URDF attached when the resolver knows it; a new shard repeats them.
+    #[test]
+    fn shards_carry_each_embodiment_once_with_its_urdf_when_known() {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("ds");
+        let resolver = |name: &str| {
+            (name == "panda").then(|| EmbodimentDefinition {
+                name: name.to_owned(),
+                urdf: "<robot name=\"panda\"><link name=\"base\"/></robot>".into(),
+                declaration_json: "{\"joints\":[\"shoulder\"]}".into(),
+            })
+        };
+        let open = || {
+            let mut w = crate::DatasetWriter::create_or_open(&dir, crate::WriterOptions::default())
+                .unwrap();
+            w.set_embodiment_resolver(resolver);
+            w
+        };
+        // Shard 0: two panda episodes and a cart-pole one; shard 1 (a new writer): panda again.
+        let mut writer = open();
+        writer
+            .commit(&fixtures::full_episode("s1-e000", 2))
+            .unwrap();
+        writer
+            .commit(&fixtures::full_episode("s1-e001", 3))
+            .unwrap();
+        writer
+            .commit(&fixtures::minimal_episode("s1-e002"))
+            .unwrap();
+        writer.finish().unwrap();
+        let mut writer = open();
+        writer
+            .commit(&fixtures::full_episode("s2-e000", 2))
+            .unwrap();
+        writer.finish().unwrap();
+        for (index, name, urdf) in [
+            (0, "panda", true),
+            (0, "cartpole", false),
+            (1, "panda", true),
+        ] {
+            let path = dir.join(crate::manifest::shard_file_name(index));
+            let bytes = std::fs::read(&path).unwrap();
+            let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+            let attachments: Vec<String> = summary
+                .attachment_indexes
+                .iter()
+                .map(|a| a.name.clone())
+                .collect();
+            let metadata: Vec<String> = summary
+                .metadata_indexes
+                .iter()
+                .map(|m| m.name.clone())
+                .collect();
+            let embodiment = embodiment_metadata_name(name);
+            assert_eq!(
+                metadata.iter().filter(|m| **m == embodiment).count(),
+                1,
+                "{metadata:?}"
+            );
+            // The embodiment record comes right before the episode's data.
+            let at = metadata.iter().position(|m| *m == embodiment).unwrap();
+            assert!(metadata[at + 1].starts_with(EPISODE_METADATA_PREFIX));
+            let index = summary
+                .metadata_indexes
+                .iter()
+                .find(|m| m.name == embodiment)
+                .unwrap();
+            let tags = mcap::read::metadata(&bytes, index).unwrap().metadata;
+            // Only panda has a URDF: one attachment per shard.
+            assert_eq!(attachments, [embodiment_attachment_name("panda")]);
+            if urdf {
+                let a = mcap::read::attachment(&bytes, &summary.attachment_indexes[0]).unwrap();
+                assert_eq!(a.media_type, URDF_MEDIA_TYPE);
+                assert!(a.data.starts_with(b"<robot name=\"panda\">"));
+                assert_eq!(tags["source"], "definition");
+                assert_eq!(tags["declaration"], "{\"joints\":[\"shoulder\"]}");
+            } else {
+                assert_eq!(tags["source"], "episode");
+                assert!(!tags.contains_key("urdf_attachment"));
+            }
+        }
+        // The records do not disturb reading the episodes back.
+        let reader = crate::DatasetReader::open(&dir).unwrap();
+        assert_eq!(
+            reader.read_episode("s1-e000").unwrap(),
+            fixtures::full_episode("s1-e000", 2)
+        );
+        assert_eq!(
+            reader.read_episode("s1-e002").unwrap(),
+            fixtures::minimal_episode("s1-e002")
+        );
+        assert_eq!(reader.episodes().len(), 4);
+    }
+
+    #[test]
+    fn embodiment_tags_with_and_without_a_definition() {
+        let episode = fixtures::full_episode("s1-e000", 2);
+        let bare = embodiment_tags(&episode.meta, None);
+        assert_eq!(bare["name"], episode.meta.embodiment);
+        assert_eq!(bare["source"], "episode");
+        assert!(!bare.contains_key("urdf_attachment"));
+        let names: Vec<String> = serde_json::from_str(&bare["joint_names"]).unwrap();
+        assert_eq!(names, episode.meta.joint_names);
+        let space: serde_json::Value = serde_json::from_str(&bare["action_space"]).unwrap();
+        assert!(space["low"].is_array() && space["high"].is_array());
+        let def = EmbodimentDefinition {
+            name: episode.meta.embodiment.clone(),
+            urdf: "<robot name=\"x\"/>".into(),
+            declaration_json: "{\"joints\":[]}".into(),
+        };
+        let full = embodiment_tags(&episode.meta, Some(&def));
+        assert_eq!(full["source"], "definition");
+        assert_eq!(full["declaration"], "{\"joints\":[]}");
+        assert_eq!(
+            full["urdf_attachment"],
+            format!("embodiment/{}.urdf", episode.meta.embodiment)
+        );
+    }
 }
 
 #[cfg(test)]

@@ -3,15 +3,23 @@
 //!
 //! A dataset is a directory holding `manifest.json` and shard files `episodes-00000.mcap`,
 //! `episodes-00001.mcap`, … Each shard holds whole episodes: per step a JSON record on
-//! `/corral/step`, one `foxglove.CompressedImage` per camera frame on `/camera/<name>` and a
-//! `foxglove.PoseInFrame` on `/robot/ee_pose`; per episode a metadata record
-//! `episode/<episode_id>` with its tags. `docs/dataset-format.md` is the full contract for readers
-//! outside Rust.
+//! `/corral/step` (with a standardized cross-embodiment action view, [`standard_action`]), one
+//! `foxglove.CompressedImage` per camera frame on `/camera/<name>`, a `foxglove.PoseInFrame` on
+//! `/robot/ee_pose`, a `corral.JointState` JSON on `/robot/joint_states` and a
+//! `foxglove.FrameTransforms` on `/tf`; per episode a metadata record `episode/<episode_id>`
+//! with its tags; per embodiment used in a shard a metadata record `embodiment/<name>` and, when
+//! its [`EmbodimentDefinition`] is known, its URDF as an attachment. `docs/dataset-format.md` is
+//! the full contract for readers outside Rust.
 //!
 //! [`DatasetWriter::commit`] makes an episode durable before it returns and is idempotent by
 //! episode id and [`content_hash`]. [`DatasetReader`] lists episodes from their metadata records
 //! and rebuilds any of them exactly, checking the content hash; it also reads a shard whose
 //! writer died (no footer), ignoring the torn tail after the last committed episode.
+//!
+//! Around them: [`validate`], the quality gate the archiver runs before every commit (failing
+//! episodes are committed in quarantine, [`Validation`]); [`stats`], exact per-dimension
+//! statistics stored with every episode, which add up across episodes and datasets; [`merge`],
+//! [`filter`] and [`recover`], the library side of `corral dataset merge | filter | recover`.
 //!
 //! ```
 //! use corral_dataset::{CommitOutcome, DatasetReader, DatasetWriter, WriterOptions};
@@ -92,21 +100,30 @@
 //! neither zenoh nor tokio; its I/O is blocking `std::fs` (run it on a blocking thread from async
 //! code).
 
+pub mod audit;
 mod error;
+pub mod filter;
 mod hash;
 mod info;
 pub mod layout;
 mod manifest;
+pub mod merge;
 mod reader;
+pub mod recover;
 mod shard;
+pub mod stats;
+pub mod validate;
 mod writer;
 
+pub use audit::{AuditOptions, AuditReport, audit_dir, render_html};
 pub use error::DatasetError;
 pub use hash::content_hash;
 pub use info::{DatasetInfo, ShardInfo};
-pub use layout::FORMAT_VERSION;
-pub use reader::DatasetReader;
-pub use writer::{CommitOutcome, DatasetSummary, DatasetWriter, WriterOptions};
+pub use layout::{EmbodimentDefinition, FORMAT_VERSION, StandardAction, standard_action};
+pub use reader::{DatasetReader, EpisodeEntry};
+pub use writer::{
+    CommitOutcome, CommitTags, DatasetSummary, DatasetWriter, Validation, WriterOptions,
+};
 
 #[cfg(test)]
 #[path = "../tests/it/fixtures.rs"]

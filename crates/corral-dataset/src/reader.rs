@@ -1,6 +1,6 @@
 //! [`DatasetReader`]: lists and rebuilds the episodes of a dataset directory or a single shard.
 
-use std::collections::{HashMap, HashSet};
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::fs;
 use std::path::{Path, PathBuf};
 
@@ -18,6 +18,25 @@ use crate::layout::{
 };
 use crate::manifest::{Manifest, shard_files_in};
 use crate::shard::{self, ScannedShard};
+use crate::stats::EpisodeStats;
+use crate::writer::Validation;
+
+/// One committed episode as its metadata record describes it (nothing decoded but the tags).
+#[derive(Debug, Clone)]
+pub struct EpisodeEntry<'a> {
+    /// Its tags.
+    pub meta: &'a EpisodeMeta,
+    /// Its [`crate::content_hash`].
+    pub content_hash: &'a str,
+    /// The validation gate's verdict stored with it.
+    pub validation: Validation,
+    /// The `source` tag (JSON) of an episode copied under a new id, if any.
+    pub source: Option<&'a str>,
+    /// Shard file holding it.
+    pub shard: &'a Path,
+    /// Size of its data in the shard (chunks and message indexes), bytes.
+    pub data_bytes: u64,
+}
 
 /// Reads a dataset: a directory with `manifest.json`, or one `.mcap` shard on its own.
 ///
@@ -140,6 +159,58 @@ impl DatasetReader {
         &self.episodes
     }
 
+    /// Every episode with its validation verdict and location, in commit order.
+    pub fn entries(&self) -> Vec<EpisodeEntry<'_>> {
+        self.episodes
+            .iter()
+            .filter_map(|m| self.entry(&m.episode_id))
+            .collect()
+    }
+
+    /// The episode `episode_id`, if the dataset holds it.
+    pub fn entry(&self, episode_id: &str) -> Option<EpisodeEntry<'_>> {
+        let &(s, e) = self.index.get(episode_id)?;
+        let shard = self.shards.get(s)?;
+        let scanned = shard.episodes.get(e)?;
+        Some(EpisodeEntry {
+            meta: &scanned.tags.meta,
+            content_hash: &scanned.tags.content_hash,
+            validation: Validation::from_tags(&scanned.raw_tags),
+            source: scanned.raw_tags.get("source").map(String::as_str),
+            shard: &shard.path,
+            data_bytes: scanned.data_end.saturating_sub(scanned.data_start),
+        })
+    }
+
+    /// Every tag of the episode's metadata record.
+    pub(crate) fn raw_tags(&self, episode_id: &str) -> Option<&BTreeMap<String, String>> {
+        let &(s, e) = self.index.get(episode_id)?;
+        Some(&self.shards.get(s)?.episodes.get(e)?.raw_tags)
+    }
+
+    /// The shards as scanned, in order.
+    pub(crate) fn scanned_shards(&self) -> &[ScannedShard] {
+        &self.shards
+    }
+
+    /// Whether `episode_id` is the copy the reader uses (the first, if a shard holds it twice).
+    pub(crate) fn is_primary(&self, episode_id: &str, shard: usize, index: usize) -> bool {
+        self.index.get(episode_id) == Some(&(shard, index))
+    }
+
+    /// The episode's statistics: from its `stats` tag when it has a valid one, else computed
+    /// from its steps (datasets written before statistics were stored).
+    pub fn episode_stats(&self, episode_id: &str) -> Result<EpisodeStats, DatasetError> {
+        if let Some(tag) = self.raw_tags(episode_id).and_then(|t| t.get("stats"))
+            && let Ok(stats) = EpisodeStats::from_tag(tag)
+        {
+            return Ok(stats);
+        }
+        Ok(EpisodeStats::of_steps(
+            &self.read_episode(episode_id)?.steps,
+        ))
+    }
+
     /// Rebuilds an episode exactly as it was committed, camera frames included, and checks it
     /// against its stored content hash.
     pub fn read_episode(&self, episode_id: &str) -> Result<EpisodeRecord, DatasetError> {
@@ -150,23 +221,7 @@ impl DatasetReader {
             });
         };
         let shard = &self.shards[s];
-        let scanned = &shard.episodes[e];
-        let messages = shard::read_messages(shard, scanned.data_start, scanned.data_end)?;
-        let steps = assemble_steps(&shard.path, episode_id, messages)?;
-        let record = EpisodeRecord {
-            meta: scanned.tags.meta.clone(),
-            steps,
-        };
-        let rebuilt = content_hash(&record);
-        if rebuilt != scanned.tags.content_hash {
-            return Err(DatasetError::HashMismatch {
-                episode_id: episode_id.to_owned(),
-                path: shard.path.clone(),
-                stored: scanned.tags.content_hash.clone(),
-                rebuilt,
-            });
-        }
-        Ok(record)
+        rebuild(shard, &shard.episodes[e])
     }
 
     /// Counts for `corral dataset info`. Sizes are read from the file system now.
@@ -196,13 +251,40 @@ impl DatasetReader {
                 .map_err(|e| DatasetError::io(&manifest, e))?
                 .len();
         }
+        let validations: Vec<Validation> =
+            self.entries().into_iter().map(|e| e.validation).collect();
         Ok(DatasetInfo::from_episodes(
             self.path.clone(),
             &self.episodes,
+            &validations,
             bytes_on_disk,
             shards,
         ))
     }
+}
+
+/// Rebuilds one episode of a scanned shard and checks its content hash.
+pub(crate) fn rebuild(
+    shard: &ScannedShard,
+    scanned: &shard::ScannedEpisode,
+) -> Result<EpisodeRecord, DatasetError> {
+    let episode_id = scanned.tags.meta.episode_id.as_str();
+    let messages = shard::read_messages(shard, scanned.data_start, scanned.data_end)?;
+    let steps = assemble_steps(&shard.path, episode_id, messages)?;
+    let record = EpisodeRecord {
+        meta: scanned.tags.meta.clone(),
+        steps,
+    };
+    let rebuilt = content_hash(&record);
+    if rebuilt != scanned.tags.content_hash {
+        return Err(DatasetError::HashMismatch {
+            episode_id: episode_id.to_owned(),
+            path: shard.path.clone(),
+            stored: scanned.tags.content_hash.clone(),
+            rebuilt,
+        });
+    }
+    Ok(record)
 }
 
 /// Groups the messages of one episode (in file order) into steps: a step record, then its camera

@@ -88,6 +88,9 @@ impl ScannedShard {
 #[derive(Debug, Clone)]
 pub(crate) struct ScannedEpisode {
     pub(crate) tags: EpisodeTags,
+    /// Every key/value of the metadata record, including those `tags` does not parse
+    /// (`validation`, `validation_reasons`, `stats`, `source`).
+    pub(crate) raw_tags: BTreeMap<String, String>,
     /// First byte of the episode's data.
     pub(crate) data_start: u64,
     /// Offset of the episode's metadata record, one past its data.
@@ -236,11 +239,12 @@ fn scan_finished(
             boundary = index.offset.saturating_add(index.length);
             continue;
         }
-        let tags = read_metadata_at(file, path, bytes, &index)?;
-        let tags =
-            parse_episode_tags(&index.name, &tags).map_err(|r| DatasetError::corrupt(path, r))?;
+        let raw_tags = read_metadata_at(file, path, bytes, &index)?;
+        let tags = parse_episode_tags(&index.name, &raw_tags)
+            .map_err(|r| DatasetError::corrupt(path, r))?;
         episodes.push(ScannedEpisode {
             tags,
+            raw_tags,
             data_start: boundary,
             data_end: index.offset,
         });
@@ -365,6 +369,7 @@ fn scan_linear(mut file: File, path: &Path, bytes: u64) -> Result<ScannedShard, 
                         .map_err(|r| DatasetError::corrupt(path, r))?;
                     shard.episodes.push(ScannedEpisode {
                         tags,
+                        raw_tags: m.metadata,
                         data_start: boundary,
                         data_end: raw.offset,
                     });
@@ -587,4 +592,219 @@ impl<R: Read> Walker<R> {
             bytes,
         }))
     }
+}
+
+/// A piece of a damaged shard that recovery cannot keep.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub(crate) struct LostRange {
+    /// The episode it belonged to: from its metadata record, or from the first step record that
+    /// could still be read; `None` if neither survived.
+    pub(crate) episode_id: Option<String>,
+    /// First byte.
+    pub(crate) offset: u64,
+    /// Length, bytes.
+    pub(crate) bytes: u64,
+    /// Why it is lost.
+    pub(crate) reason: String,
+}
+
+/// What [`salvage`] found.
+#[derive(Debug)]
+pub(crate) struct Salvaged {
+    /// The shard with every episode whose records are all intact (data not yet hash-checked).
+    pub(crate) shard: ScannedShard,
+    /// What cannot be kept, in file order.
+    pub(crate) lost: Vec<LostRange>,
+}
+
+/// Reads a shard record by record like an unfinished one, whether or not it has a footer, and
+/// does not stop at damage it can step over: a chunk whose CRC fails or that does not
+/// decompress, or a record that does not parse, costs the episode it belongs to; the scan goes
+/// on with the next record (record lengths are still checked against the file). It stops where
+/// a length points past the end (a torn tail) or at the summary. Channel records are taken from
+/// the summary too when the footer is readable, so that a damaged first chunk does not orphan
+/// the channels of later episodes.
+pub(crate) fn salvage(path: &Path) -> Result<Salvaged, DatasetError> {
+    let mut file = File::open(path).map_err(|e| DatasetError::io(path, e))?;
+    let bytes = file
+        .metadata()
+        .map_err(|e| DatasetError::io(path, e))?
+        .len();
+    let mut head = [0u8; 8];
+    let head_len = read_up_to(&mut file, &mut head).map_err(|e| DatasetError::io(path, e))?;
+    if head[..head_len] != MAGIC[..head_len] {
+        return Err(not_a_shard(
+            path,
+            "the file does not start with the MCAP magic",
+        ));
+    }
+    let mut shard = torn_at_creation(path, bytes);
+    shard.torn_at_creation = false;
+    shard.torn_tail_bytes = 0;
+    if head_len < MAGIC.len() {
+        shard.torn_at_creation = true;
+        return Ok(Salvaged {
+            shard,
+            lost: Vec::new(),
+        });
+    }
+    // Channels from the summary, if there is a readable one (damage there is not fatal).
+    if ends_with_magic(&mut file, bytes).unwrap_or(false)
+        && let Ok(Some(summary)) = read_summary(&mut file, bytes, path)
+    {
+        shard.finished = true;
+        for (id, c) in &summary.channels {
+            shard.channels.insert(*id, c.topic.clone());
+        }
+    }
+    file.seek(SeekFrom::Start(MAGIC.len() as u64))
+        .map_err(|e| DatasetError::io(path, e))?;
+    let mut walker = Walker::new(BufReader::new(file), MAGIC.len() as u64, bytes);
+    let mut lost = Vec::new();
+    let mut seen_header = false;
+    let mut seen_dataset = false;
+    let mut boundary = MAGIC.len() as u64;
+    // Damage in the current episode's data, and the episode id its step records name.
+    let mut damage: Option<String> = None;
+    let mut named: Option<String> = None;
+    let stop_at = loop {
+        let raw = match walker.next() {
+            Ok(Some(raw)) => raw,
+            Ok(None) => break (walker.pos, None),
+            Err(WalkError::Torn(reason)) => break (walker.pos, Some(reason)),
+            Err(WalkError::Io(e)) => return Err(DatasetError::io(path, e)),
+        };
+        let end = raw.offset + raw.bytes.len() as u64;
+        let record = match mcap::parse_record(raw.opcode, raw.body()) {
+            Ok(r) => r,
+            Err(e) => {
+                let reason = format!("record at byte {} does not parse: {e}", raw.offset);
+                if raw.opcode == op::METADATA && seen_dataset {
+                    // A damaged metadata record: its episode ends here, unnamed unless its steps
+                    // say who it was.
+                    lost.push(LostRange {
+                        episode_id: named.take(),
+                        offset: boundary,
+                        bytes: end - boundary,
+                        reason,
+                    });
+                    boundary = end;
+                    damage = None;
+                } else if !seen_dataset {
+                    return Err(not_a_shard(path, "its opening records are damaged"));
+                } else {
+                    damage.get_or_insert(reason);
+                }
+                continue;
+            }
+        };
+        match record {
+            Record::Header(_) if !seen_header => {
+                seen_header = true;
+                boundary = end;
+            }
+            _ if !seen_header => return Err(not_a_shard(path, "it has no MCAP header record")),
+            Record::Metadata(m) if !seen_dataset => {
+                if m.name != DATASET_METADATA_NAME {
+                    return Err(not_a_shard(
+                        path,
+                        "its first metadata record is not `dataset`",
+                    ));
+                }
+                check_dataset_record(path, &m.metadata)?;
+                seen_dataset = true;
+                boundary = end;
+            }
+            _ if !seen_dataset => {
+                return Err(not_a_shard(path, "it has no `dataset` metadata record"));
+            }
+            Record::Metadata(m) => {
+                if m.name.starts_with(EPISODE_METADATA_PREFIX) {
+                    let id = m
+                        .name
+                        .strip_prefix(EPISODE_METADATA_PREFIX)
+                        .unwrap_or_default()
+                        .to_owned();
+                    match (parse_episode_tags(&m.name, &m.metadata), damage.take()) {
+                        (Ok(tags), None) => shard.episodes.push(ScannedEpisode {
+                            tags,
+                            raw_tags: m.metadata,
+                            data_start: boundary,
+                            data_end: raw.offset,
+                        }),
+                        (_, Some(reason)) | (Err(reason), None) => lost.push(LostRange {
+                            episode_id: Some(id),
+                            offset: boundary,
+                            bytes: end - boundary,
+                            reason,
+                        }),
+                    }
+                    named = None;
+                }
+                boundary = end;
+            }
+            Record::Chunk { .. } => match chunk_records(&raw.bytes) {
+                Ok(records) => {
+                    for inner in records {
+                        match inner {
+                            Record::Channel(c) => {
+                                shard.channels.insert(c.id, c.topic);
+                            }
+                            Record::Message { header, data } if named.is_none() => {
+                                named = step_episode_id(&shard.channels, &header, &data);
+                            }
+                            _ => {}
+                        }
+                    }
+                }
+                Err(e) => {
+                    damage.get_or_insert(format!("chunk at byte {} is damaged: {e}", raw.offset));
+                }
+            },
+            Record::Channel(c) => {
+                shard.channels.insert(c.id, c.topic);
+            }
+            Record::DataEnd(_) | Record::Footer(_) => break (raw.offset, None),
+            _ => {}
+        }
+    };
+    if !seen_dataset {
+        shard.torn_at_creation = true;
+        return Ok(Salvaged { shard, lost });
+    }
+    let (stop, torn) = stop_at;
+    // What follows the last episode record: data of a commit that never returned, and from
+    // `stop` on, whatever the scan could not step over.
+    let tail_end = if torn.is_some() { bytes } else { stop };
+    if tail_end > boundary {
+        lost.push(LostRange {
+            episode_id: named,
+            offset: boundary,
+            bytes: tail_end - boundary,
+            reason: match torn {
+                Some(reason) => format!("torn tail: {reason}"),
+                None => "data after the last episode record (a commit that never returned)".into(),
+            },
+        });
+    }
+    shard.torn_tail_bytes = tail_end.saturating_sub(boundary);
+    Ok(Salvaged { shard, lost })
+}
+
+/// The `episode_id` of a step record, if `header` is one and its JSON still parses.
+fn step_episode_id(
+    channels: &HashMap<u16, String>,
+    header: &MessageHeader,
+    data: &[u8],
+) -> Option<String> {
+    if channels.get(&header.channel_id).map(String::as_str) != Some(crate::layout::STEP_TOPIC) {
+        return None;
+    }
+    #[derive(serde::Deserialize)]
+    struct Id {
+        episode_id: String,
+    }
+    serde_json::from_slice::<Id>(data)
+        .ok()
+        .map(|i| i.episode_id)
 }

@@ -15,12 +15,19 @@ use mcap::{Compression, WriteOptions};
 use crate::hash::content_hash;
 use crate::layout::{
     DATASET_METADATA_NAME, EE_POSE_FRAME, EE_POSE_TOPIC, FORMAT_NAME, FORMAT_VERSION, IMAGE_FORMAT,
-    STEP_JSON_SCHEMA, STEP_SCHEMA_NAME, STEP_TOPIC, StepMessage, camera_topic,
-    episode_metadata_name, episode_tags, raw_rgb8_to_png, timestamp, validate,
+    STEP_JSON_SCHEMA, STEP_SCHEMA_NAME, STEP_TOPIC, StepMessage, VALIDATION_PASSED,
+    VALIDATION_QUARANTINED, camera_topic, episode_metadata_name, episode_tags, raw_rgb8_to_png,
+    timestamp, validate,
+};
+use crate::layout::{
+    EmbodimentDefinition, EmbodimentResolver, JOINT_STATE_JSON_SCHEMA, JOINT_STATE_SCHEMA_NAME,
+    JOINT_STATES_TOPIC, TF_TOPIC, URDF_MEDIA_TYPE, embodiment_attachment_name,
+    embodiment_metadata_name, embodiment_tags, frame_transforms, joint_state, standard_action,
 };
 use crate::manifest::{
     Manifest, ManifestEpisode, ShardEntry, shard_file_name, shard_files_in, shard_index, sync_dir,
 };
+use crate::stats::EpisodeStats;
 use crate::{DatasetError, shard};
 
 /// Tuning of a [`DatasetWriter`].
@@ -50,6 +57,75 @@ pub enum CommitOutcome {
     Written,
     /// The episode was already committed with identical content; nothing was written.
     AlreadyPresent,
+}
+
+/// The verdict of the validation gate, as stored in an episode's `validation` tags.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub enum Validation {
+    /// Passed the gate (also: written before the gate existed).
+    #[default]
+    Passed,
+    /// Kept in quarantine for these reasons (`code: detail` each, see
+    /// [`crate::validate::Finding::reason`]).
+    Quarantined(Vec<String>),
+}
+
+impl Validation {
+    /// Whether the episode is quarantined.
+    pub fn is_quarantined(&self) -> bool {
+        matches!(self, Validation::Quarantined(_))
+    }
+
+    /// `passed` or `quarantined`, the value of the `validation` tag.
+    pub fn tag(&self) -> &'static str {
+        match self {
+            Validation::Passed => VALIDATION_PASSED,
+            Validation::Quarantined(_) => VALIDATION_QUARANTINED,
+        }
+    }
+
+    /// The reasons (empty for a passed episode).
+    pub fn reasons(&self) -> &[String] {
+        match self {
+            Validation::Passed => &[],
+            Validation::Quarantined(r) => r,
+        }
+    }
+
+    /// Reads the `validation` and `validation_reasons` tags. A missing `validation` tag (older
+    /// files) is `passed`; a value this version does not know, or reasons that do not parse,
+    /// are reported as quarantine reasons rather than dropped.
+    pub(crate) fn from_tags(tags: &BTreeMap<String, String>) -> Validation {
+        match tags.get("validation").map(String::as_str) {
+            None => Validation::Passed,
+            Some(v) if v == VALIDATION_PASSED => Validation::Passed,
+            Some(v) if v == VALIDATION_QUARANTINED => {
+                let raw = tags.get("validation_reasons").map_or("[]", String::as_str);
+                match serde_json::from_str::<Vec<String>>(raw) {
+                    Ok(reasons) => Validation::Quarantined(reasons),
+                    Err(_) => Validation::Quarantined(vec![format!(
+                        "unreadable validation_reasons tag: {raw}"
+                    )]),
+                }
+            }
+            Some(other) => {
+                Validation::Quarantined(vec![format!("unknown validation tag value {other:?}")])
+            }
+        }
+    }
+}
+
+/// What a commit stores besides the episode itself: the tags of its metadata record that are
+/// not part of [`corral_wire::record::EpisodeMeta`] (and not part of the content hash).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct CommitTags {
+    /// The gate's verdict (`validation`, `validation_reasons` tags).
+    pub validation: Validation,
+    /// Where the episode came from when it was copied from another dataset under another id
+    /// (the `source` tag: JSON, see `docs/dataset-format.md` §4). `None` for no tag.
+    pub source: Option<String>,
+    /// Precomputed statistics of the episode's steps (the `stats` tag); `None` computes them.
+    pub stats: Option<EpisodeStats>,
 }
 
 /// Returned by [`DatasetWriter::finish`].
@@ -86,6 +162,8 @@ pub struct DatasetWriter {
     episodes_written: u64,
     /// `finish` completed; nothing left for `Drop`.
     done: bool,
+    /// Supplies embodiment definitions (URDF, declaration) for the per-shard embodiment records.
+    embodiments: Option<EmbodimentResolver>,
 }
 
 impl fmt::Debug for DatasetWriter {
@@ -111,6 +189,8 @@ struct OpenShard {
     sync: File,
     /// Topic → channel id.
     channels: HashMap<String, u16>,
+    /// Embodiments whose `embodiment/<name>` record this shard already holds.
+    embodiments: HashSet<String>,
 }
 
 #[derive(Clone, Copy)]
@@ -118,6 +198,8 @@ enum ChannelKind {
     Step,
     Image,
     Pose,
+    JointState,
+    Transforms,
 }
 
 impl DatasetWriter {
@@ -165,6 +247,7 @@ impl DatasetWriter {
             manifest_dirty: false,
             episodes_written: 0,
             done: false,
+            embodiments: None,
         };
         writer.reconcile()?;
         writer.store_manifest()?;
@@ -234,6 +317,17 @@ impl DatasetWriter {
         Ok(())
     }
 
+    /// Sets where the writer looks up embodiment definitions: each shard stores, once per
+    /// embodiment used in it, the URDF as an attachment `embodiment/<name>.urdf` and the
+    /// declaration in the metadata record `embodiment/<name>`. Without a resolver (or when it
+    /// returns `None`) the record holds only the episode's joint names and action space.
+    pub fn set_embodiment_resolver(
+        &mut self,
+        resolver: impl Fn(&str) -> Option<EmbodimentDefinition> + Send + 'static,
+    ) {
+        self.embodiments = Some(Box::new(resolver));
+    }
+
     /// Whether `episode_id` is committed.
     pub fn contains(&self, episode_id: &str) -> bool {
         self.known.contains_key(episode_id)
@@ -254,6 +348,17 @@ impl DatasetWriter {
     /// half-way, the shard is left as it is (its partial tail is ignored by readers) and the next
     /// commit starts a new shard.
     pub fn commit(&mut self, episode: &EpisodeRecord) -> Result<CommitOutcome, DatasetError> {
+        self.commit_with(episode, &CommitTags::default())
+    }
+
+    /// [`DatasetWriter::commit`] with the gate's verdict and other tags of the metadata record.
+    /// The tags are not part of the content hash: re-committing the same episode with other tags
+    /// is [`CommitOutcome::AlreadyPresent`] and keeps the tags of the first commit.
+    pub fn commit_with(
+        &mut self,
+        episode: &EpisodeRecord,
+        tags: &CommitTags,
+    ) -> Result<CommitOutcome, DatasetError> {
         let id = episode.meta.episode_id.as_str();
         let hash = content_hash(episode);
         if let Some((existing, _)) = self.known.get(id) {
@@ -272,7 +377,12 @@ impl DatasetWriter {
 
         // Everything that can fail for reasons of content happens before the first byte.
         validate(episode)?;
-        let prepared = prepare(episode)?;
+        let mut prepared = prepare(episode)?;
+        prepared.embodiment = self
+            .embodiments
+            .as_ref()
+            .and_then(|resolve| resolve(&episode.meta.embodiment));
+        let extra = extra_tags(episode, tags);
 
         if self
             .open
@@ -287,7 +397,7 @@ impl DatasetWriter {
         let Some(open) = self.open.as_mut() else {
             return Err(DatasetError::corrupt(&self.dir, "no open shard"));
         };
-        let bytes = match write_episode(open, episode, &prepared, &hash) {
+        let bytes = match write_episode(open, episode, &prepared, &hash, extra) {
             Ok(bytes) => bytes,
             Err(e) => {
                 self.abandon_open_shard();
@@ -415,6 +525,7 @@ impl DatasetWriter {
             mcap,
             sync,
             channels: HashMap::new(),
+            embodiments: HashSet::new(),
         });
         // The manifest is written by the commit that follows; a shard not yet listed is found
         // by the directory scan in `create_or_open` and by readers.
@@ -494,22 +605,55 @@ fn entry_from_scan(file: String, scanned: &shard::ScannedShard) -> ShardEntry {
     }
 }
 
+/// The tags [`CommitTags`] adds to (or replaces in) the metadata record.
+fn extra_tags(episode: &EpisodeRecord, tags: &CommitTags) -> BTreeMap<String, String> {
+    let mut extra = BTreeMap::new();
+    extra.insert("validation".to_owned(), tags.validation.tag().to_owned());
+    if let Validation::Quarantined(reasons) = &tags.validation {
+        // A list of strings always serialises.
+        extra.insert(
+            "validation_reasons".to_owned(),
+            serde_json::to_string(reasons).unwrap_or_default(),
+        );
+    }
+    if let Some(source) = &tags.source {
+        extra.insert("source".to_owned(), source.clone());
+    }
+    let stats = match &tags.stats {
+        Some(s) => s.to_tag(),
+        None => EpisodeStats::of_steps(&episode.steps).to_tag(),
+    };
+    extra.insert("stats".to_owned(), stats);
+    extra
+}
+
 /// Encoded step records and transcoded raw frames, made before anything is written.
 struct Prepared {
     step_json: Vec<Vec<u8>>,
     /// Per step, per image: the PNG made from a raw frame (`None` for frames already PNG).
     transcoded: Vec<Vec<Option<Vec<u8>>>>,
+    /// Per step: the `corral.JointState` JSON.
+    joint_json: Vec<Vec<u8>>,
+    /// The episode's embodiment, if the resolver knows it.
+    embodiment: Option<EmbodimentDefinition>,
 }
 
 fn prepare(episode: &EpisodeRecord) -> Result<Prepared, DatasetError> {
     let id = episode.meta.episode_id.as_str();
     let mut step_json = Vec::with_capacity(episode.steps.len());
     let mut transcoded = Vec::with_capacity(episode.steps.len());
+    let mut joint_json = Vec::with_capacity(episode.steps.len());
     for (i, step) in episode.steps.iter().enumerate() {
-        let message = StepMessage::from_step(step, &episode.meta.instruction);
+        let message = StepMessage::from_step(step, &episode.meta.instruction)
+            .with_action_std(standard_action(&episode.steps, i));
         step_json.push(serde_json::to_vec(&message).map_err(|e| {
             DatasetError::invalid(id, format!("steps[{i}] cannot be encoded as JSON: {e}"))
         })?);
+        joint_json.push(
+            serde_json::to_vec(&joint_state(step, &episode.meta)).map_err(|e| {
+                DatasetError::invalid(id, format!("steps[{i}] joint state as JSON: {e}"))
+            })?,
+        );
         let mut frames = Vec::with_capacity(step.images.len());
         for (j, image) in step.images.iter().enumerate() {
             frames.push(match image.encoding {
@@ -526,6 +670,8 @@ fn prepare(episode: &EpisodeRecord) -> Result<Prepared, DatasetError> {
     Ok(Prepared {
         step_json,
         transcoded,
+        joint_json,
+        embodiment: None,
     })
 }
 
@@ -536,10 +682,12 @@ fn write_episode(
     episode: &EpisodeRecord,
     prepared: &Prepared,
     hash: &str,
+    extra: BTreeMap<String, String>,
 ) -> Result<u64, DatasetError> {
     let path = open.path.clone();
     let mcap_err = |e| DatasetError::mcap(&path, e);
     let id = episode.meta.episode_id.as_str();
+    write_embodiment(open, episode, prepared.embodiment.as_ref())?;
     let step_channel = open.channel(STEP_TOPIC, ChannelKind::Step)?;
     for (i, step) in episode.steps.iter().enumerate() {
         let wall = step.times.worker_wall_ns;
@@ -594,11 +742,25 @@ fn write_episode(
                 .write_to_known_channel(&header(channel), &bytes)
                 .map_err(mcap_err)?;
         }
+        let channel = open.channel(JOINT_STATES_TOPIC, ChannelKind::JointState)?;
+        let json = prepared.joint_json.get(i).map_or(&[][..], Vec::as_slice);
+        open.mcap
+            .write_to_known_channel(&header(channel), json)
+            .map_err(mcap_err)?;
+        if let Some(tf) = frame_transforms(step) {
+            let channel = open.channel(TF_TOPIC, ChannelKind::Transforms)?;
+            let bytes = encode(&tf, id)?;
+            open.mcap
+                .write_to_known_channel(&header(channel), &bytes)
+                .map_err(mcap_err)?;
+        }
     }
+    let mut metadata = episode_tags(&episode.meta, hash);
+    metadata.extend(extra);
     open.mcap
         .write_metadata(&Metadata {
             name: episode_metadata_name(id),
-            metadata: episode_tags(&episode.meta, hash),
+            metadata,
         })
         .map_err(mcap_err)?;
     open.mcap.flush().map_err(mcap_err)?;
@@ -610,6 +772,41 @@ fn write_episode(
         .metadata()
         .map_err(|e| DatasetError::io(&path, e))?
         .len())
+}
+
+/// Before the first episode of an embodiment in a shard: its URDF attachment (when its
+/// definition is known) and its `embodiment/<name>` metadata record. Both end the previous
+/// chunk, so episode data still lies between two metadata records.
+fn write_embodiment(
+    open: &mut OpenShard,
+    episode: &EpisodeRecord,
+    definition: Option<&EmbodimentDefinition>,
+) -> Result<(), DatasetError> {
+    let name = &episode.meta.embodiment;
+    if open.embodiments.contains(name) {
+        return Ok(());
+    }
+    let path = open.path.clone();
+    let now = corral_wire::unix_now_ns();
+    if let Some(d) = definition {
+        open.mcap
+            .attach(&mcap::Attachment {
+                log_time: now,
+                create_time: now,
+                name: embodiment_attachment_name(name),
+                media_type: URDF_MEDIA_TYPE.to_owned(),
+                data: std::borrow::Cow::Borrowed(d.urdf.as_bytes()),
+            })
+            .map_err(|e| DatasetError::mcap(&path, e))?;
+    }
+    open.mcap
+        .write_metadata(&Metadata {
+            name: embodiment_metadata_name(name),
+            metadata: embodiment_tags(&episode.meta, definition),
+        })
+        .map_err(|e| DatasetError::mcap(&path, e))?;
+    open.embodiments.insert(name.clone());
+    Ok(())
 }
 
 fn encode<M: Encode>(message: &M, episode_id: &str) -> Result<Vec<u8>, DatasetError> {
@@ -635,6 +832,15 @@ impl OpenShard {
             ),
             ChannelKind::Image => foxglove_schema::<CompressedImage>(&self.path)?,
             ChannelKind::Pose => foxglove_schema::<PoseInFrame>(&self.path)?,
+            ChannelKind::JointState => (
+                JOINT_STATE_SCHEMA_NAME.to_owned(),
+                "jsonschema".to_owned(),
+                JOINT_STATE_JSON_SCHEMA.as_bytes().to_vec(),
+                "json".to_owned(),
+            ),
+            ChannelKind::Transforms => {
+                foxglove_schema::<foxglove::messages::FrameTransforms>(&self.path)?
+            }
         };
         let path = &self.path;
         let schema = self

@@ -5,7 +5,9 @@
 //! uniform pole (0.1 kg, half-length 0.5 m, so 1 m long) on a revolute joint at the cart's
 //! centre; gravity 9.8 m/s² along `-y`; no friction. Joint positions are `[x, θ]`: cart
 //! position in metres (0 = track centre) and pole angle in radians from upright, positive when
-//! the pole leans towards `+x` (gymnasium's sign).
+//! the pole leans towards `+x` (gymnasium's sign). The robot is `config/robots/cartpole.urdf` +
+//! `.toml`: both multibody links are built from the URDF's joints and inertial values, and a test
+//! checks that they are gymnasium's constants.
 //!
 //! - Action: `Discrete { n: 2 }`: 0 pushes the cart left (−10 N), 1 pushes it right (+10 N).
 //!   Neutral action (`None`, before the operator's first command): 0 N, i.e. no push; this is
@@ -24,7 +26,7 @@ use corral_wire::record::{ActionKind, ActionSpace, CameraImage, Pose, RobotState
 use corral_wire::teleop_to_worker::ActionPayload;
 use rapier3d::prelude::Vector;
 
-use crate::physics::{Chain, JointKind, LinkSpec};
+use crate::physics::{Chain, LinkSpec};
 use crate::render::{Canvas, DEFAULT_SIZE};
 use crate::rng::SplitMix64;
 use crate::{
@@ -34,9 +36,13 @@ use crate::{
 
 /// Gravity, m/s².
 pub(crate) const GRAVITY: f64 = 9.8;
+// The masses are gymnasium's constants; the model takes them from the URDF, and a test checks
+// that the URDF states exactly these.
 /// Cart mass, kg.
+#[cfg_attr(not(test), allow(dead_code))]
 pub(crate) const CART_MASS: f64 = 1.0;
 /// Pole mass, kg.
+#[cfg_attr(not(test), allow(dead_code))]
 pub(crate) const POLE_MASS: f64 = 0.1;
 /// Half the pole's length, m.
 pub(crate) const POLE_HALF_LENGTH: f64 = 0.5;
@@ -61,52 +67,27 @@ const CART_HALF_HEIGHT: f64 = 0.12;
 #[derive(Debug)]
 pub(crate) struct CartPole {
     spec: EnvSpec,
+    links: [LinkSpec; 2],
     chain: Chain,
     steps: u32,
     done: bool,
 }
 
-fn links() -> [LinkSpec; 2] {
-    let mc = CART_MASS as f32;
-    let mp = POLE_MASS as f32;
-    let len = 2.0 * POLE_HALF_LENGTH as f32;
-    let (w, h, d) = (0.4f32, 0.24f32, 0.2f32);
-    [
-        LinkSpec {
-            parent: None,
-            kind: JointKind::Prismatic,
-            axis: Vector::X,
-            anchor: Vector::ZERO,
-            mass: mc,
-            com: Vector::ZERO,
-            // A solid box; the cart cannot rotate, so only its mass matters.
-            inertia: Vector::new(
-                mc * (h * h + d * d) / 12.0,
-                mc * (w * w + d * d) / 12.0,
-                mc * (w * w + h * h) / 12.0,
-            ),
-            max_speed: None,
-        },
-        LinkSpec {
-            parent: Some(0),
-            kind: JointKind::Revolute,
-            // About -z, so a positive angle tips the pole towards +x.
-            axis: -Vector::Z,
-            anchor: Vector::ZERO,
-            mass: mp,
-            com: Vector::new(0.0, len / 2.0, 0.0),
-            inertia: Vector::new(mp * len * len / 12.0, 1e-6, mp * len * len / 12.0),
-            max_speed: None,
-        },
-    ]
+/// The cart and the pole with their joints, from `config/robots/cartpole.urdf`.
+fn links() -> Result<[LinkSpec; 2], SimError> {
+    let robot = crate::embodiment::builtin("cartpole")?;
+    Ok([
+        LinkSpec::from_urdf(&robot.chain_link("cart")?, None),
+        LinkSpec::from_urdf(&robot.chain_link("pole")?, Some(0)),
+    ])
 }
 
-fn build_chain() -> Result<Chain, SimError> {
+fn build_chain(links: &[LinkSpec]) -> Result<Chain, SimError> {
     Chain::new(
         Vector::new(0.0, -(GRAVITY as f32), 0.0),
         DT,
         SUBSTEPS,
-        &links(),
+        links,
     )
 }
 
@@ -127,9 +108,11 @@ impl CartPole {
             max_steps: MAX_STEPS,
             cameras: vec!["front".to_owned()],
         };
+        let links = links()?;
         let mut env = Self {
             spec,
-            chain: build_chain()?,
+            chain: build_chain(&links)?,
+            links,
             steps: 0,
             done: false,
         };
@@ -140,7 +123,7 @@ impl CartPole {
     /// Puts the system at state `[x, ẋ, θ, θ̇]` (gymnasium's order) and restarts the episode.
     pub(crate) fn set_state(&mut self, s: [f64; 4]) {
         // Fresh chain: the episode is a function of the state alone (see the pendulum).
-        if let Ok(chain) = build_chain() {
+        if let Ok(chain) = build_chain(&self.links) {
             self.chain = chain;
         }
         self.chain.set_state(&[s[0], s[2]], &[s[1], s[3]]);
@@ -352,6 +335,23 @@ mod tests {
             }
         }
         eprintln!("cartpole vs gymnasium's 20 ms step, worst |Δ| over 5 steps: {worst:?}");
+    }
+
+    #[test]
+    fn urdf_states_gymnasium_constants() {
+        let robot = crate::embodiment::builtin("cartpole").unwrap();
+        let cart = robot.chain_link("cart").unwrap();
+        let pole = robot.chain_link("pole").unwrap();
+        assert_eq!(cart.mass, CART_MASS);
+        assert_eq!(pole.mass, POLE_MASS);
+        assert_eq!(cart.joint.effort, FORCE);
+        assert_eq!(cart.axis, [1.0, 0.0, 0.0]);
+        assert_eq!(pole.axis, [0.0, 0.0, -1.0]);
+        // The centre of mass sits half-way up the pole: gymnasium's `length` is half the pole.
+        assert_eq!(pole.com, [0.0, POLE_HALF_LENGTH, 0.0]);
+        let len = 2.0 * POLE_HALF_LENGTH;
+        assert!((pole.inertia[0] - POLE_MASS * len * len / 12.0).abs() < 1e-15);
+        assert!(X_LIMIT < cart.joint.upper && -X_LIMIT > cart.joint.lower);
     }
 
     #[test]

@@ -113,4 +113,42 @@ pub enum SimError {
     /// PNG encoding of a camera frame failed.
     #[error("encoding camera frame as PNG")]
     ImageEncoding(#[from] png::EncodingError),
+    /// A camera cannot be rendered: non-finite pose, zero or oversized resolution, field of view
+    /// outside `(0, π)`, bad clipping range, or a degenerate look-at.
+    #[error("invalid camera: {reason}")]
+    InvalidCamera {
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// Raw mesh data is inconsistent (an index past the vertices, a wrong number of normals).
+    #[error("invalid mesh: {reason}")]
+    InvalidMesh {
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// A frame's buffers do not match its size (e.g. depth requested from a colour-only frame).
+    #[error("invalid frame: {reason}")]
+    InvalidFrame {
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// A robot declaration (`config/robots/<name>.toml`) or its URDF is malformed: the error
+    /// names the file and the element (joint, link, key) at fault.
+    #[error("{file}: {element}: {reason}")]
+    Embodiment {
+        /// The file, e.g. `config/robots/franka.urdf`.
+        file: String,
+        /// The element, e.g. `joint "panda_joint4"` or `ee_link`.
+        element: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// No robot of this name is built in or registered.
+    #[error("unknown embodiment {name:?}; known embodiments: {known:?}")]
+    UnknownEmbodiment {
+        /// The name asked for.
+        name: String,
+        /// Every embodiment known.
+        known: Vec<String>,
+    },
 }

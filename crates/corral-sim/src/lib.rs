@@ -15,14 +15,14 @@
 //! termination rules.
 //!
 //! ```
-//! use corral_sim::{make_env, scripted::ScriptedOperator};
+//! use corral_sim::{EnvConfig, make_env, scripted::ScriptedOperator};
 //!
 //! let mut env = make_env("cartpole-balance").unwrap();
-//! let mut bot = ScriptedOperator::new("cartpole-balance", 7, 1.0).unwrap();
+//! let mut bot = ScriptedOperator::expert(&EnvConfig::new("cartpole-balance"), 7).unwrap();
 //! let mut observed = env.reset(7);
 //! let mut steps = 0;
 //! loop {
-//!     let action = bot.act(&observed.state);
+//!     let action = bot.act(&observed);
 //!     let result = env.step(Some(&action)).unwrap();
 //!     steps += 1;
 //!     observed = result.observed;
@@ -39,12 +39,15 @@
 //! Architecture invariant: simulation knows nothing of the network. This crate depends on
 //! neither zenoh nor tokio, and does no I/O; it is driven step by step by whoever owns it.
 
+pub mod arm;
 mod cartpole;
 mod config;
+pub mod embodiment;
 mod error;
 pub mod expert;
 mod pendulum;
 mod physics;
+pub mod raster;
 mod registry;
 mod render;
 mod rng;
@@ -419,8 +422,8 @@ mod tests {
             assert_eq!(obs.state.joint_velocities.len(), spec.joint_names.len());
             assert_eq!(obs.sim_time_s, 0.0);
             assert!(obs.state.ee_pose.is_some());
-            assert_eq!(spec.cameras, vec!["front".to_string()]);
-            assert!(env.render("wrist").is_err());
+            assert!(spec.cameras.iter().any(|c| c == "front"), "{task}");
+            assert!(env.render("no-such-camera").is_err());
         }
     }
 

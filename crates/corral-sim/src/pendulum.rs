@@ -6,6 +6,9 @@
 //! `-y`. The joint position `θ` is 0 with the rod pointing straight up and grows
 //! counter-clockwise seen from the camera (`+z` towards the viewer); it is reported wrapped to
 //! `[-π, π)`. The equation of motion is gymnasium's, `θ̈ = 3g/(2l) sin θ + 3/(m l²) u`.
+//! The robot is `config/robots/pendulum.urdf` + `.toml`: the multibody link is built from the
+//! URDF's joint (axis, origin, velocity limit) and inertial values, and a test checks that they
+//! are gymnasium's constants.
 //!
 //! - Action: `JointEfforts([u])`, `u ∈ [-2, 2]` N·m. Neutral action (`None`): `u = 0`.
 //! - Step: 0.05 s (20 Hz), simulated as [`SUBSTEPS`] semi-implicit Euler substeps; the joint
@@ -24,7 +27,7 @@ use corral_wire::record::{ActionKind, ActionSpace, CameraImage, Pose, RobotState
 use corral_wire::teleop_to_worker::ActionPayload;
 use rapier3d::prelude::Vector;
 
-use crate::physics::{Chain, JointKind, LinkSpec};
+use crate::physics::{Chain, LinkSpec};
 use crate::render::{Canvas, DEFAULT_SIZE};
 use crate::rng::SplitMix64;
 use crate::{
@@ -40,7 +43,8 @@ pub(crate) const MASS: f64 = 1.0;
 pub(crate) const LENGTH: f64 = 1.0;
 /// Torque limit, N·m.
 pub(crate) const MAX_TORQUE: f64 = 2.0;
-/// Joint speed limit, rad/s.
+/// Joint speed limit, rad/s (the model takes it from the URDF; a test checks they agree).
+#[cfg_attr(not(test), allow(dead_code))]
 pub(crate) const MAX_SPEED: f64 = 8.0;
 /// Control period, s.
 pub(crate) const DT: f64 = 0.05;
@@ -59,34 +63,25 @@ pub(crate) const SUCCESS_HOLD_STEPS: u32 = 20;
 #[derive(Debug)]
 pub(crate) struct Pendulum {
     spec: EnvSpec,
+    links: [LinkSpec; 1],
     chain: Chain,
     steps: u32,
     upright_steps: u32,
     done: bool,
 }
 
-fn link() -> LinkSpec {
-    let m = MASS as f32;
-    let l = LENGTH as f32;
-    LinkSpec {
-        parent: None,
-        kind: JointKind::Revolute,
-        axis: Vector::Z,
-        anchor: Vector::ZERO,
-        mass: m,
-        com: Vector::new(0.0, l / 2.0, 0.0),
-        // Thin rod about its centre: m l² / 12 across, (almost) nothing along it.
-        inertia: Vector::new(m * l * l / 12.0, 1e-6, m * l * l / 12.0),
-        max_speed: Some(MAX_SPEED as f32),
-    }
+/// The rod and its hinge, from `config/robots/pendulum.urdf`.
+fn links() -> Result<[LinkSpec; 1], SimError> {
+    let robot = crate::embodiment::builtin("pendulum")?;
+    Ok([LinkSpec::from_urdf(&robot.chain_link("hinge")?, None)])
 }
 
-fn build_chain() -> Result<Chain, SimError> {
+fn build_chain(links: &[LinkSpec]) -> Result<Chain, SimError> {
     Chain::new(
         Vector::new(0.0, -(GRAVITY as f32), 0.0),
         DT,
         SUBSTEPS,
-        &[link()],
+        links,
     )
 }
 
@@ -107,9 +102,11 @@ impl Pendulum {
             max_steps: MAX_STEPS,
             cameras: vec!["front".to_owned()],
         };
+        let links = links()?;
         let mut env = Self {
             spec,
-            chain: build_chain()?,
+            chain: build_chain(&links)?,
+            links,
             steps: 0,
             upright_steps: 0,
             done: false,
@@ -124,7 +121,7 @@ impl Pendulum {
         // A fresh chain makes the state exactly a function of the arguments, whatever ran
         // before. Building it cannot fail for this constant model (`new` built one already);
         // if it ever did, the old chain is reused.
-        if let Ok(chain) = build_chain() {
+        if let Ok(chain) = build_chain(&self.links) {
             self.chain = chain;
         }
         self.chain.set_state(&[theta], &[theta_dot]);
@@ -309,6 +306,19 @@ mod tests {
             );
         }
         eprintln!("pendulum vs gymnasium's 50 ms step, worst |Δθ|, |Δθ̇| over 5 steps: {worst:?}");
+    }
+
+    #[test]
+    fn urdf_states_gymnasium_constants() {
+        let robot = crate::embodiment::builtin("pendulum").unwrap();
+        let rod = robot.chain_link("hinge").unwrap();
+        assert_eq!(rod.mass, MASS);
+        assert_eq!(rod.com, [0.0, LENGTH / 2.0, 0.0]);
+        assert!((rod.inertia[0] - MASS * LENGTH * LENGTH / 12.0).abs() < 1e-15);
+        assert_eq!(rod.joint.effort, MAX_TORQUE);
+        assert_eq!(rod.joint.velocity, MAX_SPEED);
+        assert_eq!(rod.axis, [0.0, 0.0, 1.0]);
+        assert_eq!(robot.declaration.control_rate_hz, 1.0 / DT);
     }
 
     #[test]

@@ -38,6 +38,28 @@ pub(crate) struct LinkSpec {
     pub(crate) max_speed: Option<f32>,
 }
 
+impl LinkSpec {
+    /// The link of a URDF joint (see [`crate::embodiment::Embodiment::chain_link`]), attached to
+    /// link `parent` of the chain (`None` = the fixed base). The joint's velocity limit becomes
+    /// the speed clamp.
+    pub(crate) fn from_urdf(link: &crate::embodiment::ChainLink, parent: Option<usize>) -> Self {
+        let v = |a: [f64; 3]| Vector::new(a[0] as f32, a[1] as f32, a[2] as f32);
+        LinkSpec {
+            parent,
+            kind: match link.joint.kind {
+                crate::embodiment::JointKind::Revolute => JointKind::Revolute,
+                crate::embodiment::JointKind::Prismatic => JointKind::Prismatic,
+            },
+            axis: v(link.axis),
+            anchor: v(link.origin),
+            mass: link.mass as f32,
+            com: v(link.com),
+            inertia: v(link.inertia),
+            max_speed: Some(link.joint.velocity as f32),
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy)]
 struct Link {
     body: RigidBodyHandle,

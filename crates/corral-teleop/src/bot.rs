@@ -4,7 +4,8 @@ use std::future::Future;
 use std::time::{Duration, Instant};
 
 use corral_bus::{Bus, BusConfig, Latest, Publisher, Qos, Queue, keys};
-use corral_sim::scripted::ScriptedOperator;
+use corral_sim::scripted::{OperatorProfile, ScriptedOperator};
+use corral_sim::{EnvConfig, Observed};
 use corral_wire::record::EpisodeOutcome;
 use corral_wire::teleop_to_coordinator::{Assignment, Join, JoinReply};
 use corral_wire::teleop_to_worker::{Action, ControlCommand, SessionControl};
@@ -22,8 +23,8 @@ pub struct BotConfig {
     pub token: String,
     /// How to join the bus.
     pub bus: BusConfig,
-    /// Skill in `[0, 1]`: 1 drives like an expert; lower is noisier, as people differ.
-    pub skill: f64,
+    /// How the scripted operator drives: style, proficiency, reaction delay, recovery.
+    pub profile: OperatorProfile,
     /// Seed of the bot's own noise.
     pub seed: u64,
     /// Stop after this many recorded episodes (the bot re-joins for new sessions until then);
@@ -36,13 +37,14 @@ pub struct BotConfig {
 }
 
 impl BotConfig {
-    /// Defaults: expert skill, seed 0, until no work, 60 s join timeout, 10 s reply timeout.
+    /// Defaults: the expert profile, seed 0, until no work, 60 s join timeout, 10 s reply
+    /// timeout.
     pub fn new(operator_id: &str, token: &str, bus: BusConfig) -> BotConfig {
         BotConfig {
             operator_id: operator_id.to_string(),
             token: token.to_string(),
             bus,
-            skill: 1.0,
+            profile: OperatorProfile::expert(),
             seed: 0,
             episodes: None,
             join_timeout: Duration::from_secs(60),
@@ -227,7 +229,11 @@ async fn drive_one_session(
             .publisher(&keys::session_action(sid), Qos::Teleop)
             .await?,
     };
-    let mut policy = ScriptedOperator::new(&a.task_id, config.seed ^ fnv(sid), config.skill)?;
+    let mut policy = ScriptedOperator::new(
+        &EnvConfig::on(&a.task_id, &a.embodiment),
+        config.seed ^ fnv(sid),
+        &config.profile,
+    )?;
     let mut started = 0u32;
     loop {
         if started >= a.max_episodes {
@@ -253,7 +259,13 @@ async fn drive_one_session(
         started += 1;
         let episode_id = loop {
             match wait_event(&mut sb.events, config.reply_timeout).await? {
-                SessionEventKind::EpisodeStarted { episode_id, .. } => break episode_id,
+                SessionEventKind::EpisodeStarted {
+                    episode_id, seed, ..
+                } => {
+                    // The operator's draws for this episode depend on its seed alone.
+                    policy.reset(seed);
+                    break episode_id;
+                }
                 SessionEventKind::SessionClosed { reason, .. } => {
                     tracing::info!(session = %sid, reason = %reason, "session closed");
                     return Ok(SessionEnd::Closed);
@@ -360,7 +372,7 @@ async fn drive_episode(
                     operator_id: config.operator_id.clone(),
                     seq: *seq,
                     sent_at_ns: unix_now_ns(),
-                    payload: policy.act(&obs.state),
+                    payload: policy.act(&observed(&obs)),
                 };
                 if in_flight.is_none() {
                     in_flight = Some((*seq, Instant::now()));
@@ -412,6 +424,16 @@ async fn wait_event(
         if let Message::SessionEvent(ev) = received.message {
             return Ok(ev.kind);
         }
+    }
+}
+
+/// What the robot senses, as the operator reads it from an observation.
+fn observed(obs: &corral_wire::worker_to_teleop::Observation) -> Observed {
+    Observed {
+        state: obs.state.clone(),
+        gripper: obs.gripper,
+        objects: obs.objects.clone(),
+        sim_time_s: obs.episode_time_s,
     }
 }
 

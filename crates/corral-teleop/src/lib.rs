@@ -1,5 +1,7 @@
 //! Teleop clients. Today: the scripted operator (`corral teleop --bot`), which joins through the
-//! coordinator like a person would, drives its assigned task from observations and reports the
+//! coordinator like a person would, drives its assigned task from observations (robot state,
+//! gripper, object poses, episode time) with the task's expert wrapped in an operator profile
+//! (style, proficiency, reaction delay, recovery: see `corral_sim::scripted`), and reports the
 //! round-trip latency it measured.
 //!
 //! ```no_run
@@ -15,6 +17,7 @@ mod bot;
 mod error;
 
 pub use bot::{BotConfig, BotEpisode, BotReport, run_bot};
+pub use corral_sim::scripted::{OperatorProfile, Proficiency, Style};
 pub use error::TeleopError;
 
 /// Percentile of a sample of durations (nearest rank); `None` for an empty sample.

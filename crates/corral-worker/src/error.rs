@@ -1,3 +1,5 @@
+use std::path::PathBuf;
+
 use thiserror::Error;
 
 /// Errors that stop a worker (per-session problems are logged and end only that session).
@@ -12,4 +14,16 @@ pub enum WorkerError {
     /// The simulation failed.
     #[error(transparent)]
     Sim(#[from] corral_sim::SimError),
+    /// A spool file or directory could not be read or written.
+    #[error("spool I/O error on {path}: {source}")]
+    Spool {
+        /// File or directory.
+        path: PathBuf,
+        /// Cause.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A background task of the worker failed (panicked or was cancelled).
+    #[error("worker task failed: {0}")]
+    Task(String),
 }

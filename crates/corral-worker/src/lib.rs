@@ -15,11 +15,14 @@
 //!   each tick; stale or reordered sequence numbers, wrong episodes, NaN and out-of-bounds
 //!   actions are rejected before they reach physics;
 //! - observations go out with the teleop QoS (drop, express);
-//! - finished episodes go to a bounded upload queue ([`UPLOAD_QUEUE_EPISODES`]); when it is full
-//!   a session waits before starting its next episode, so nothing recorded is ever dropped.
+//! - finished episodes are written to a durable spool directory ([`SpoolConfig`]: fsynced before
+//!   they are queued for upload, deleted only once the archiver has committed them, re-delivered
+//!   after a restart); when the spool is full (by default [`UPLOAD_QUEUE_EPISODES`] episodes) a
+//!   session waits before starting its next episode, so nothing recorded is ever dropped.
 
 mod error;
 mod session;
+mod spool;
 mod uploader;
 
 use std::collections::HashMap;
@@ -34,8 +37,10 @@ use tokio::sync::mpsc;
 use tokio_util::sync::CancellationToken;
 
 pub use error::WorkerError;
+pub use spool::{CORRUPT_DIR, REJECTED_DIR, SPOOL_EXTENSION, SpoolConfig};
 
-/// Finished episodes waiting for the archiver's acknowledgement, per worker.
+/// Finished episodes waiting for the archiver's acknowledgement, per worker: the default
+/// [`SpoolConfig::max_episodes`].
 pub const UPLOAD_QUEUE_EPISODES: usize = 64;
 
 /// Worker settings.
@@ -49,12 +54,16 @@ pub struct WorkerConfig {
     pub bus: BusConfig,
     /// How long one commit attempt may wait for the archiver.
     pub commit_timeout: Duration,
-    /// How long, after shutdown is requested, the worker keeps trying to deliver episodes.
+    /// How long, after shutdown is requested, the worker keeps trying to deliver episodes
+    /// (what is left stays in the spool).
     pub drain_timeout: Duration,
+    /// Where finished episodes wait for the archiver, and how many may.
+    pub spool: SpoolConfig,
 }
 
 impl WorkerConfig {
-    /// Defaults: capacity 4, commit timeout 30 s, drain 10 s.
+    /// Defaults: capacity 4, commit timeout 30 s, drain 10 s, a temporary spool (see
+    /// [`SpoolConfig::dir`]).
     pub fn new(worker_id: &str, bus: BusConfig) -> WorkerConfig {
         WorkerConfig {
             worker_id: worker_id.to_string(),
@@ -62,6 +71,7 @@ impl WorkerConfig {
             bus,
             commit_timeout: Duration::from_secs(30),
             drain_timeout: Duration::from_secs(10),
+            spool: SpoolConfig::default(),
         }
     }
 }
@@ -93,6 +103,10 @@ pub async fn run(
     if config.capacity == 0 {
         return Err(WorkerError::Config("capacity must be at least 1".into()));
     }
+    // Before joining the bus: a worker that cannot spool says so at once, and what an earlier
+    // run left in the spool is queued before any new episode.
+    let spool = uploader::open_spool(&config.spool, &config.worker_id).await?;
+    let (spool_dir, spool_temporary) = (spool.spool.clone(), spool.temporary);
     let bus = Bus::open(&config.bus).await?;
     let control = bus
         .queryable(&keys::worker_control(&config.worker_id), 16)
@@ -100,7 +114,7 @@ pub async fn run(
     let _alive = bus.alive(&keys::alive_worker(&config.worker_id)).await?;
 
     let cancel = CancellationToken::new();
-    let (upload_tx, upload_rx) = mpsc::channel(UPLOAD_QUEUE_EPISODES);
+    let (upload_tx, upload_rx) = mpsc::channel(uploader::HANDOFF_QUEUE);
     let stats = std::sync::Arc::new(uploader::UploadStats::default());
     // Episodes travel on a session (and so a connection) of their own: a large episode never
     // queues in front of an observation on the teleop connection.
@@ -110,6 +124,7 @@ pub async fn run(
         upload_rx,
         config.commit_timeout,
         stats.clone(),
+        spool,
     ));
     let (done_tx, mut done_rx) = mpsc::channel::<String>(64);
     let hello_task = tokio::spawn(announce(bus.clone(), config.clone(), cancel.clone()));
@@ -192,6 +207,7 @@ pub async fn run(
             "episodes still undelivered after the drain timeout"
         ),
     }
+    uploader::close_spool(spool_dir, spool_temporary).await;
     report.episodes_committed = stats.committed.load(std::sync::atomic::Ordering::Relaxed);
     report.episodes_refused = stats.refused.load(std::sync::atomic::Ordering::Relaxed);
     report.episodes_undelivered = stats.undelivered();
@@ -287,11 +303,12 @@ async fn announce(bus: Bus, config: WorkerConfig, cancel: CancellationToken) {
     }
 }
 
+/// Every embodiment some task runs on (not only the tasks' defaults), so plan lines such as
+/// `reach` on `ur5` find a worker.
 fn embodiments() -> Vec<String> {
     let mut out: Vec<String> = corral_sim::tasks()
         .iter()
-        .filter_map(|t| corral_sim::make_env(t).ok())
-        .map(|env| env.spec().embodiment.clone())
+        .flat_map(|t| corral_sim::embodiments_for(t).unwrap_or_default())
         .collect();
     out.sort();
     out.dedup();

@@ -1,4 +1,11 @@
 //! One operator session on a worker: episodes one after another, each a control loop.
+//!
+//! Every episode runs on a freshly built environment (the first on the one [`open`] built), so
+//! an episode is a function of its recorded `env_config`, seed and commanded actions alone:
+//! `corral replay` rebuilds it from exactly those. Each step records every frame the
+//! environment produces ([`corral_sim::Env::frames`]: each camera's RGB frame and, when
+//! configured, its depth frame); the operator's observation carries the first camera's RGB
+//! frame only.
 
 use std::time::Duration;
 
@@ -161,6 +168,8 @@ pub(crate) async fn run(prepared: Prepared) -> Result<(), WorkerError> {
         .await;
     }
     let mut warned = false;
+    // Whether `env` has run an episode since it was built.
+    let mut used = false;
     let close_reason = loop {
         if index >= a.max_episodes {
             break format!("episode limit of {} reached", a.max_episodes);
@@ -200,6 +209,11 @@ pub(crate) async fn run(prepared: Prepared) -> Result<(), WorkerError> {
                 continue;
             }
         }
+        if used {
+            // Built once already at `open`, so the configuration is known to be good.
+            env = corral_sim::build_env(&env_config(&ctx.open)?)?;
+        }
+        used = true;
         let (end, end_session) = run_episode(
             &ctx,
             env.as_mut(),
@@ -364,7 +378,6 @@ async fn run_episode(
     let config_json = env_config(&ctx.open)
         .map(|c| c.to_json())
         .unwrap_or_default();
-    let camera = spec.cameras.first().cloned();
     let start = env.reset(seed);
     event(
         &ch.events,
@@ -377,17 +390,18 @@ async fn run_episode(
         },
     )
     .await;
-    let render = |env: &dyn Env| -> Option<CameraImage> {
-        let cam = camera.as_deref()?;
-        match env.render(cam) {
-            Ok(img) => Some(img),
+    // Every frame of the tick: every camera, depth included. The first is the first camera's
+    // RGB frame, the one the operator sees.
+    let render = |env: &mut dyn Env| -> Vec<CameraImage> {
+        match env.frames() {
+            Ok(frames) => frames,
             Err(e) => {
-                tracing::warn!(error = %e, "camera frame not rendered");
-                None
+                tracing::warn!(error = %e, "camera frames not rendered");
+                Vec::new()
             }
         }
     };
-    let mut image = render(env);
+    let mut frames = render(env);
     let started_at_ns = unix_now_ns();
     let mut last_obs = Observation {
         session_id: sid.to_string(),
@@ -398,7 +412,7 @@ async fn run_episode(
         worker_wall_ns: started_at_ns,
         state: start.state.clone(),
         gripper: start.gripper,
-        image: image.clone(),
+        image: frames.first().cloned(),
         reward: 0.0,
         success: false,
         done: false,
@@ -542,7 +556,7 @@ async fn run_episode(
         let before = observed;
         let result = env.step(current.as_ref().map(|c| &c.action.payload))?;
         let wall = unix_now_ns();
-        let next_image = render(env);
+        let next_frames = render(env);
         let done = result.terminated || result.truncated;
         let step_index = steps.len() as u32;
         last_obs = Observation {
@@ -554,7 +568,7 @@ async fn run_episode(
             worker_wall_ns: wall,
             state: result.observed.state.clone(),
             gripper: result.observed.gripper,
-            image: next_image.clone(),
+            image: next_frames.first().cloned(),
             reward: result.reward,
             success: result.success,
             done,
@@ -578,10 +592,9 @@ async fn run_episode(
             action_executed: result.executed.clone(),
             reward: result.reward,
             success: result.success,
-            images: image.take().into_iter().collect(),
+            images: std::mem::replace(&mut frames, next_frames),
             objects: before.objects,
         });
-        image = next_image;
         observed = result.observed;
         if done {
             let outcome = if result.success {

@@ -1,40 +1,326 @@
 //! Delivers finished episodes to the archiver, acknowledged, then reports them to the
-//! coordinator. An episode leaves the queue only once the archiver confirms it is durable.
+//! coordinator.
+//!
+//! Path of an episode: the session hands it over (a queue of [`HANDOFF_QUEUE`]); the spooler
+//! waits for room in the spool ([`crate::SpoolConfig`] bounds it), writes it durably
+//! ([`crate::spool`]) and only then queues it for delivery; the deliverer sends spooled episodes
+//! one at a time, oldest first, retrying until the archiver answers. `Committed` or
+//! `AlreadyCommitted` deletes the file and frees its room; `Refused` (permanent) moves it to
+//! `rejected/`, except a refusal whose reason starts with [`QUARANTINED_PREFIX`]: the episode is
+//! durable in the dataset (in quarantine), so the file is deleted; anything else (no archiver, `Failed`, a timeout) is retried with backoff,
+//! forever — the file stays. Episodes found in the spool at start are delivered first.
+//! The coordinator hears of an episode only after the archiver answered.
 
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::Duration;
 
 use corral_bus::{Bus, keys};
 use corral_wire::Message;
+use corral_wire::record::EpisodeMeta;
 use corral_wire::worker_to_archiver::{CommitReply, EpisodeRecord};
 use corral_wire::worker_to_coordinator::EpisodeReport;
-use tokio::sync::mpsc;
+use tokio::sync::{OwnedSemaphorePermit, Semaphore, mpsc};
+
+use crate::WorkerError;
+use crate::spool::{Spool, SpoolConfig};
+
+/// Finished episodes handed from the sessions to the spooler. When full, the session waits
+/// (nothing dropped); the spool's own bounds are what make it fill.
+pub(crate) const HANDOFF_QUEUE: usize = 1;
+
+/// Start of the reason of a `Refused` reply for an episode the archiver committed in quarantine
+/// (`docs/protocol.md`): durable, but never counted.
+pub(crate) const QUARANTINED_PREFIX: &str = "quarantined:";
 
 /// Counts shared by the sessions (which queue episodes) and the uploader (which delivers them),
 /// readable even if the uploader is stopped mid-retry.
 #[derive(Debug, Default)]
 pub(crate) struct UploadStats {
     pub queued: AtomicU32,
+    /// Found in the spool at start.
+    pub recovered: AtomicU32,
     pub committed: AtomicU32,
     pub refused: AtomicU32,
 }
 
 impl UploadStats {
-    /// Queued but neither committed nor refused.
+    /// Queued or recovered, but neither committed nor refused.
     pub(crate) fn undelivered(&self) -> u32 {
-        let q = self.queued.load(Ordering::Relaxed);
+        let q = self.queued.load(Ordering::Relaxed) + self.recovered.load(Ordering::Relaxed);
         q.saturating_sub(
             self.committed.load(Ordering::Relaxed) + self.refused.load(Ordering::Relaxed),
         )
     }
 }
 
+/// An open spool, with what it held at start.
+#[derive(Debug)]
+pub(crate) struct OpenSpool {
+    pub(crate) spool: Arc<Spool>,
+    /// The directory is a temporary one made for this run.
+    pub(crate) temporary: bool,
+    config: SpoolConfig,
+    recovered: Vec<crate::spool::Spooled>,
+}
+
+/// Opens the worker's spool (a fresh temporary directory if none is configured), setting aside
+/// what cannot be read.
+pub(crate) async fn open_spool(
+    config: &SpoolConfig,
+    worker_id: &str,
+) -> Result<OpenSpool, WorkerError> {
+    let (dir, temporary) = match &config.dir {
+        Some(dir) => (dir.clone(), false),
+        None => (
+            std::env::temp_dir().join(format!(
+                "corral-spool-{worker_id}-{}-{}",
+                std::process::id(),
+                corral_wire::unix_now_ns()
+            )),
+            true,
+        ),
+    };
+    let opened = tokio::task::spawn_blocking(move || Spool::open(&dir))
+        .await
+        .map_err(|e| WorkerError::Task(format!("spool: {e}")))??;
+    let (spool, recovered) = opened;
+    for aside in &recovered.set_aside {
+        tracing::warn!(file = %aside.path.display(), reason = %aside.reason, "spool file is not a whole episode; moved aside");
+    }
+    if !recovered.episodes.is_empty() {
+        tracing::info!(
+            dir = %spool.dir().display(),
+            episodes = recovered.episodes.len(),
+            "re-queueing episodes found in the spool"
+        );
+    }
+    Ok(OpenSpool {
+        spool: Arc::new(spool),
+        temporary,
+        config: config.clone(),
+        recovered: recovered.episodes,
+    })
+}
+
+/// Called once the uploader has stopped: logs what stays in the spool, and removes a temporary
+/// spool that holds nothing.
+pub(crate) async fn close_spool(spool: Arc<Spool>, temporary: bool) {
+    let result = tokio::task::spawn_blocking(move || {
+        let pending = spool.pending()?;
+        let dir = spool.dir().to_owned();
+        let leftovers = std::fs::read_dir(&dir)
+            .map(|entries| entries.count())
+            .unwrap_or(0);
+        if temporary && leftovers == 0 {
+            std::fs::remove_dir(&dir).map_err(|source| WorkerError::Spool {
+                path: dir.clone(),
+                source,
+            })?;
+        }
+        Ok::<_, WorkerError>((pending, dir, leftovers))
+    })
+    .await;
+    match result {
+        Ok(Ok((0, _, _))) => {}
+        Ok(Ok((pending, dir, _))) if temporary => tracing::warn!(
+            episodes = pending,
+            dir = %dir.display(),
+            "undelivered episodes stay in this temporary spool; configure a spool directory to have them delivered at the next start"
+        ),
+        Ok(Ok((pending, dir, _))) => tracing::info!(
+            episodes = pending,
+            dir = %dir.display(),
+            "undelivered episodes stay in the spool; they are delivered at the next start"
+        ),
+        Ok(Err(e)) => tracing::warn!(error = %e, "cannot inspect the spool"),
+        Err(e) => tracing::warn!(error = %e, "spool task failed"),
+    }
+}
+
+/// One episode ready for delivery, holding its share of the spool's room until delivered.
+struct Entry {
+    meta: EpisodeMeta,
+    /// Its spool file; `None` if it could not be spooled (then `bytes` holds it, in memory).
+    path: Option<PathBuf>,
+    bytes: Option<Vec<u8>>,
+    _room: Option<(OwnedSemaphorePermit, OwnedSemaphorePermit)>,
+}
+
+/// Room in the spool: one semaphore counts episodes, one KiB.
+#[derive(Clone)]
+struct Room {
+    episodes: Arc<Semaphore>,
+    kib: Arc<Semaphore>,
+    max_kib: u32,
+}
+
+impl Room {
+    fn new(config: &SpoolConfig) -> Room {
+        let max_episodes = (config.max_episodes.max(1) as usize).min(Semaphore::MAX_PERMITS);
+        let max_kib = u32::try_from((config.max_bytes / 1024).max(1)).unwrap_or(u32::MAX);
+        let max_kib = max_kib.min(u32::try_from(Semaphore::MAX_PERMITS).unwrap_or(u32::MAX));
+        Room {
+            episodes: Arc::new(Semaphore::new(max_episodes)),
+            kib: Arc::new(Semaphore::new(max_kib as usize)),
+            max_kib,
+        }
+    }
+
+    fn kib_of(&self, bytes: u64) -> u32 {
+        u32::try_from(bytes.div_ceil(1024))
+            .unwrap_or(u32::MAX)
+            .clamp(1, self.max_kib)
+    }
+}
+
 pub(crate) async fn run(
     bus: Bus,
-    mut queue: mpsc::Receiver<EpisodeRecord>,
+    handoff: mpsc::Receiver<EpisodeRecord>,
     commit_timeout: Duration,
     stats: Arc<UploadStats>,
+    open: OpenSpool,
+) {
+    let OpenSpool {
+        spool,
+        config,
+        recovered,
+        ..
+    } = open;
+    let room = Room::new(&config);
+    // Every live entry holds a permit, so this queue never holds more than the spool's room
+    // (plus what was found at start); sends to it do not wait.
+    let (ready_tx, ready_rx) = mpsc::channel::<Entry>(room_capacity(&config) + recovered.len());
+    let mut over_room = 0usize;
+    for s in recovered {
+        let permits = room
+            .episodes
+            .clone()
+            .try_acquire_owned()
+            .ok()
+            .and_then(|e| {
+                room.kib
+                    .clone()
+                    .try_acquire_many_owned(room.kib_of(s.bytes))
+                    .ok()
+                    .map(|k| (e, k))
+            });
+        if permits.is_none() {
+            over_room += 1;
+        }
+        stats.recovered.fetch_add(1, Ordering::Relaxed);
+        // Capacity covers every recovered entry.
+        let _ = ready_tx.try_send(Entry {
+            meta: s.meta,
+            path: Some(s.path),
+            bytes: None,
+            _room: permits,
+        });
+    }
+    if over_room > 0 {
+        tracing::warn!(
+            episodes = over_room,
+            "the spool holds more than its configured room; new episodes wait until it drains"
+        );
+    }
+    let spooler = tokio::spawn(spool_episodes(handoff, spool.clone(), room, ready_tx));
+    deliver(bus, ready_rx, commit_timeout, stats, spool).await;
+    if let Err(e) = spooler.await {
+        tracing::warn!(error = %e, "spooler task failed");
+    }
+}
+
+fn room_capacity(config: &SpoolConfig) -> usize {
+    (config.max_episodes.max(1) as usize).min(1 << 16)
+}
+
+/// Takes finished episodes from the sessions, waits for room, spools them, queues them.
+async fn spool_episodes(
+    mut handoff: mpsc::Receiver<EpisodeRecord>,
+    spool: Arc<Spool>,
+    room: Room,
+    ready: mpsc::Sender<Entry>,
+) {
+    loop {
+        // Room for one more episode first: while there is none, the handoff queue fills and
+        // the sessions wait.
+        let Ok(episode_permit) = room.episodes.clone().acquire_owned().await else {
+            return;
+        };
+        let Some(record) = handoff.recv().await else {
+            return;
+        };
+        let meta = record.meta.clone();
+        let bytes = match corral_wire::encode(&Message::EpisodeRecord(Box::new(record))) {
+            Ok(b) => b,
+            Err(e) => {
+                // Only an episode past the protocol's size limit; the archiver could not take
+                // it either.
+                tracing::error!(episode = %meta.episode_id, error = %e, "episode cannot be encoded; dropped");
+                continue;
+            }
+        };
+        let Ok(kib_permit) = room
+            .kib
+            .clone()
+            .acquire_many_owned(room.kib_of(bytes.len() as u64))
+            .await
+        else {
+            return;
+        };
+        let writer = spool.clone();
+        let written = tokio::task::spawn_blocking(move || {
+            let result = writer.write(&bytes);
+            (result, bytes)
+        })
+        .await;
+        let entry = match written {
+            Ok((Ok(path), _)) => {
+                tracing::info!(episode = %meta.episode_id, file = %path.display(), "episode spooled");
+                Entry {
+                    meta,
+                    path: Some(path),
+                    bytes: None,
+                    _room: Some((episode_permit, kib_permit)),
+                }
+            }
+            Ok((Err(e), bytes)) => {
+                // Disk full or unwritable: deliver from memory rather than stop collecting.
+                tracing::error!(episode = %meta.episode_id, error = %e, "cannot spool the episode; delivering it from memory (lost if the worker dies first)");
+                Entry {
+                    meta,
+                    path: None,
+                    bytes: Some(bytes),
+                    _room: Some((episode_permit, kib_permit)),
+                }
+            }
+            Err(e) => {
+                tracing::error!(episode = %meta.episode_id, error = %e, "spool task failed; episode lost");
+                continue;
+            }
+        };
+        if ready.send(entry).await.is_err() {
+            return;
+        }
+    }
+}
+
+/// What the archiver said, reduced to what the deliverer does next.
+enum Verdict {
+    Stored,
+    /// Durable in the dataset, in quarantine: not counted.
+    Quarantined(String),
+    Refused(String),
+    Retry,
+}
+
+async fn deliver(
+    bus: Bus,
+    mut ready: mpsc::Receiver<Entry>,
+    commit_timeout: Duration,
+    stats: Arc<UploadStats>,
+    spool: Arc<Spool>,
 ) {
     let (reports, reports_rx) = mpsc::channel(REPORT_QUEUE);
     // Reports are idempotent and the coordinator may be restarting: each is retried until
@@ -44,52 +330,97 @@ pub(crate) async fn run(
         keys::COORDINATOR_EPISODE.to_string(),
         reports_rx,
     ));
-    'episodes: while let Some(record) = queue.recv().await {
-        let meta = record.meta.clone();
-        let message = Message::EpisodeRecord(Box::new(record));
+    while let Some(mut entry) = ready.recv().await {
+        let id = entry.meta.episode_id.clone();
+        let bytes = match (entry.bytes.take(), &entry.path) {
+            (Some(b), _) => b,
+            (None, Some(path)) => match blocking(&spool, {
+                let path = path.clone();
+                move |s| s.read(&path)
+            })
+            .await
+            {
+                Ok(b) => b,
+                Err(e) => {
+                    tracing::error!(episode = %id, error = %e, "spooled episode cannot be read; it stays in the spool");
+                    continue;
+                }
+            },
+            (None, None) => continue,
+        };
         let mut backoff = Duration::from_millis(100);
-        loop {
-            match bus
-                .query(keys::ARCHIVER_COMMIT, &message, commit_timeout)
+        let verdict = loop {
+            let verdict = match bus
+                .query_bytes(keys::ARCHIVER_COMMIT, bytes.clone(), commit_timeout)
                 .await
             {
                 Ok(Message::CommitReply(
                     CommitReply::Committed { .. } | CommitReply::AlreadyCommitted { .. },
-                )) => break,
+                )) => Verdict::Stored,
                 Ok(Message::CommitReply(CommitReply::Failed { reason, .. })) => {
-                    tracing::warn!(episode = %meta.episode_id, reason = %reason, "archiver could not commit; will retry");
+                    tracing::warn!(episode = %id, reason = %reason, "archiver could not commit; will retry");
+                    Verdict::Retry
                 }
-                Ok(Message::Refused { reason }) => {
-                    // Permanent: the archiver will never store this episode.
-                    tracing::error!(episode = %meta.episode_id, reason = %reason, "archiver refused the episode; giving up on it");
-                    stats.refused.fetch_add(1, Ordering::Relaxed);
-                    let _ = reports
-                        .send(Message::EpisodeReport(EpisodeReport {
-                            meta,
-                            committed: false,
-                        }))
-                        .await;
-                    continue 'episodes;
+                Ok(Message::Refused { reason }) if reason.starts_with(QUARANTINED_PREFIX) => {
+                    Verdict::Quarantined(reason)
                 }
+                Ok(Message::Refused { reason }) => Verdict::Refused(reason),
                 Ok(other) => {
-                    tracing::warn!(episode = %meta.episode_id, reply = other.kind(), "unexpected reply to commit; will retry");
+                    tracing::warn!(episode = %id, reply = other.kind(), "unexpected reply to commit; will retry");
+                    Verdict::Retry
                 }
                 Err(e) => {
-                    tracing::debug!(episode = %meta.episode_id, error = %e, "archiver not reachable; will retry");
+                    tracing::debug!(episode = %id, error = %e, "archiver not reachable; will retry");
+                    Verdict::Retry
                 }
+            };
+            if !matches!(verdict, Verdict::Retry) {
+                break verdict;
             }
             tokio::time::sleep(backoff).await;
             backoff = (backoff * 2).min(Duration::from_secs(5));
+        };
+        drop(bytes);
+        if matches!(verdict, Verdict::Stored | Verdict::Quarantined(_))
+            && let Some(path) = entry.path.clone()
+            && let Err(e) = blocking(&spool, move |s| s.remove(&path)).await
+        {
+            // Re-sent after the next start and answered again: harmless.
+            tracing::warn!(episode = %id, error = %e, "committed episode not removed from the spool");
         }
-        stats.committed.fetch_add(1, Ordering::Relaxed);
-        tracing::info!(episode = %meta.episode_id, steps = meta.length, "episode committed");
+        let committed = match verdict {
+            Verdict::Stored => {
+                stats.committed.fetch_add(1, Ordering::Relaxed);
+                tracing::info!(episode = %id, steps = entry.meta.length, "episode committed");
+                true
+            }
+            Verdict::Quarantined(reason) => {
+                tracing::warn!(episode = %id, reason = %reason, "episode committed in quarantine; it does not count");
+                stats.refused.fetch_add(1, Ordering::Relaxed);
+                false
+            }
+            Verdict::Refused(reason) => {
+                // Permanent: the archiver will never store this episode. Kept for inspection.
+                tracing::error!(episode = %id, reason = %reason, "archiver refused the episode; moved to the spool's rejected/");
+                if let Some(path) = entry.path.clone() {
+                    let why = reason.clone();
+                    if let Err(e) = blocking(&spool, move |s| s.reject(&path, &why)).await {
+                        tracing::error!(episode = %id, error = %e, "refused episode not moved to rejected/");
+                    }
+                }
+                stats.refused.fetch_add(1, Ordering::Relaxed);
+                false
+            }
+            Verdict::Retry => continue,
+        };
         // The reporter stops only once this sender is dropped, so the send cannot fail early.
         let _ = reports
             .send(Message::EpisodeReport(EpisodeReport {
-                meta,
-                committed: true,
+                meta: entry.meta,
+                committed,
             }))
             .await;
+        // `entry` (and its room in the spool) is released here.
     }
     drop(reports);
     if let Err(e) = reporter.await {
@@ -97,5 +428,129 @@ pub(crate) async fn run(
     }
 }
 
+/// Runs blocking spool I/O off the async threads.
+async fn blocking<T: Send + 'static>(
+    spool: &Arc<Spool>,
+    f: impl FnOnce(&Spool) -> Result<T, WorkerError> + Send + 'static,
+) -> Result<T, WorkerError> {
+    let spool = spool.clone();
+    tokio::task::spawn_blocking(move || f(&spool))
+        .await
+        .map_err(|e| WorkerError::Task(format!("spool: {e}")))?
+}
+
 /// Reports waiting for the coordinator, per worker. When full, delivery waits (nothing dropped).
 const REPORT_QUEUE: usize = 1024;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use corral_wire::record::{ActionKind, ActionSpace, EpisodeOutcome};
+
+    fn record(id: &str) -> EpisodeRecord {
+        EpisodeRecord {
+            meta: EpisodeMeta {
+                episode_id: id.into(),
+                task_id: "pendulum-swingup".into(),
+                operator_id: "alice".into(),
+                proficiency: String::new(),
+                embodiment: "pendulum".into(),
+                instruction: "Swing up".into(),
+                control_rate_hz: 20.0,
+                seed: 1,
+                success: false,
+                outcome: EpisodeOutcome::Truncated,
+                length: 0,
+                started_at_ns: 1,
+                ended_at_ns: 2,
+                session_id: "s1".into(),
+                worker_id: "w1".into(),
+                software_version: corral_wire::SOFTWARE_VERSION.into(),
+                joint_names: vec!["hinge".into()],
+                action_space: ActionSpace {
+                    kind: ActionKind::JointEfforts,
+                    low: vec![-1.0],
+                    high: vec![1.0],
+                    names: vec!["hinge".into()],
+                },
+                env_config: String::new(),
+                lockstep: true,
+            },
+            steps: Vec::new(),
+        }
+    }
+
+    async fn next(ready: &mut mpsc::Receiver<Entry>, ms: u64) -> Option<Entry> {
+        tokio::time::timeout(Duration::from_millis(ms), ready.recv())
+            .await
+            .ok()
+            .flatten()
+    }
+
+    /// A full spool holds the next episode back (and so the session that finished it) until a
+    /// delivered episode frees its room; every spooled episode is on disk before it is queued.
+    #[tokio::test]
+    async fn a_full_spool_makes_the_next_episode_wait_for_room() {
+        let tmp = tempfile::tempdir().unwrap();
+        let (spool, _) = Spool::open(&tmp.path().join("spool")).unwrap();
+        let spool = Arc::new(spool);
+        let config = SpoolConfig {
+            dir: None,
+            max_bytes: 1 << 30,
+            max_episodes: 2,
+        };
+        let (handoff_tx, handoff_rx) = mpsc::channel(HANDOFF_QUEUE);
+        let (ready_tx, mut ready) = mpsc::channel(8);
+        let spooler = tokio::spawn(spool_episodes(
+            handoff_rx,
+            spool.clone(),
+            Room::new(&config),
+            ready_tx,
+        ));
+        for i in 0..3 {
+            handoff_tx
+                .send(record(&format!("s1-e{i:03}")))
+                .await
+                .unwrap();
+        }
+        let first = next(&mut ready, 2000).await.unwrap();
+        let second = next(&mut ready, 2000).await.unwrap();
+        assert_eq!(first.meta.episode_id, "s1-e000");
+        assert_eq!(second.meta.episode_id, "s1-e001");
+        assert!(first.path.as_ref().unwrap().exists());
+        // The third waits: the spool is full.
+        assert!(next(&mut ready, 300).await.is_none());
+        assert_eq!(spool.pending().unwrap(), 2);
+        // A fourth cannot even be handed over: the session would wait here.
+        let blocked = handoff_tx.try_send(record("s1-e003"));
+        assert!(blocked.is_err());
+        // Delivering one frees its room.
+        spool.remove(first.path.as_ref().unwrap()).unwrap();
+        drop(first);
+        let third = next(&mut ready, 2000).await.unwrap();
+        assert_eq!(third.meta.episode_id, "s1-e002");
+        assert_eq!(spool.pending().unwrap(), 2);
+        drop((second, third, handoff_tx));
+        spooler.await.unwrap();
+    }
+
+    #[test]
+    fn the_byte_bound_counts_whole_kib_and_an_oversized_episode_takes_it_all() {
+        let room = Room::new(&SpoolConfig {
+            dir: None,
+            max_bytes: 10 * 1024,
+            max_episodes: 64,
+        });
+        assert_eq!(room.kib_of(1), 1);
+        assert_eq!(room.kib_of(1024), 1);
+        assert_eq!(room.kib_of(1025), 2);
+        // Larger than the whole spool: waits for an empty spool, then goes in alone.
+        assert_eq!(room.kib_of(1 << 30), 10);
+        let mut stats = UploadStats::default();
+        *stats.queued.get_mut() = 3;
+        *stats.recovered.get_mut() = 2;
+        *stats.committed.get_mut() = 3;
+        *stats.refused.get_mut() = 1;
+        assert_eq!(stats.undelivered(), 1);
+    }
+}

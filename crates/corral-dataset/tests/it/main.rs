@@ -6,13 +6,16 @@
 
 mod fixtures;
 
+mod audit;
 mod commit;
 mod corrupt;
+mod gate;
 mod info;
 mod python;
 mod recovery;
 mod roundtrip;
 mod shards;
+mod tools;
 
 use std::path::{Path, PathBuf};
 

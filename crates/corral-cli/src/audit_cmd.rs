@@ -1,0 +1,107 @@
+//! `corral dataset audit`: arguments, the plan file, the progress bar, and where the report goes.
+//! The numbers come from `corral_dataset::audit`; this module only wires them to the terminal.
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+use corral_dataset::audit::{AuditOptions, AuditPlan, PlanCountMode, PlanLine};
+
+/// `corral dataset audit DIR [--json] [--html REPORT.html] [--plan plan.toml]`.
+#[derive(Debug, Args)]
+pub struct AuditArgs {
+    /// Dataset directory or one shard file.
+    pub path: PathBuf,
+    /// Print the report as JSON instead of tables.
+    #[arg(long)]
+    pub json: bool,
+    /// Also write a self-contained HTML report with plots to this file.
+    #[arg(long, value_name = "REPORT.html")]
+    pub html: Option<PathBuf>,
+    /// Collection plan (e.g. config/plan.toml): adds plan completion, and each plan line's
+    /// `max_share` replaces `--max-share` for that line.
+    #[arg(long, value_name = "PLAN.toml")]
+    pub plan: Option<PathBuf>,
+    /// Flag a task × embodiment where one operator's share of episodes exceeds this, in (0, 1].
+    #[arg(long, default_value_t = 0.5)]
+    pub max_share: f64,
+    /// Flag episodes whose robust z-score (median / MAD within their task × embodiment)
+    /// exceeds this in absolute value.
+    #[arg(long, default_value_t = 3.5)]
+    pub outlier_z: f64,
+}
+
+/// Reads the plan with the coordinator's own parser and validation, keeping what the audit
+/// needs.
+fn load_plan(path: &std::path::Path) -> anyhow::Result<AuditPlan> {
+    let plan = corral_coordinator::Plan::load(path)
+        .with_context(|| format!("while reading the plan {}", path.display()))?;
+    Ok(AuditPlan {
+        count: match plan.count {
+            corral_coordinator::PlanCount::Successes => PlanCountMode::Successes,
+            corral_coordinator::PlanCount::Committed => PlanCountMode::Committed,
+        },
+        lines: plan
+            .rows
+            .iter()
+            .map(|r| PlanLine {
+                task_id: r.task_id.clone(),
+                embodiment: r.embodiment.clone(),
+                target: r.target,
+                min_operators: r.min_operators,
+                max_share: r.max_share,
+            })
+            .collect(),
+    })
+}
+
+/// A progress bar on stderr, hidden when stderr is not a terminal.
+fn progress_bar() -> indicatif::ProgressBar {
+    if !std::io::stderr().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(0);
+    if let Ok(style) = indicatif::ProgressStyle::with_template(
+        "auditing {bar:40} {pos}/{len} episodes ({eta} left)",
+    ) {
+        bar.set_style(style);
+    }
+    bar
+}
+
+/// Runs the audit and prints or writes the report.
+pub fn run(args: AuditArgs) -> anyhow::Result<()> {
+    if !(args.max_share > 0.0 && args.max_share <= 1.0) {
+        anyhow::bail!("--max-share must be in (0, 1], got {}", args.max_share);
+    }
+    if !(args.outlier_z.is_finite() && args.outlier_z > 0.0) {
+        anyhow::bail!("--outlier-z must be positive, got {}", args.outlier_z);
+    }
+    let plan = args.plan.as_deref().map(load_plan).transpose()?;
+    let options = AuditOptions {
+        max_share: args.max_share,
+        outlier_z: args.outlier_z,
+        ..AuditOptions::default()
+    };
+    let bar = progress_bar();
+    let report = corral_dataset::audit_dir(&args.path, &options, plan.as_ref(), |done, total| {
+        bar.set_length(total);
+        bar.set_position(done);
+    })
+    .with_context(|| format!("while auditing {}", args.path.display()))?;
+    bar.finish_and_clear();
+
+    if args.json {
+        let json = serde_json::to_string_pretty(&report).context("while encoding the report")?;
+        println!("{json}");
+    } else {
+        print!("{report}");
+    }
+    if let Some(out) = &args.html {
+        let html = corral_dataset::render_html(&report).context("while rendering the report")?;
+        std::fs::write(out, html).with_context(|| format!("while writing {}", out.display()))?;
+        eprintln!("wrote {}", out.display());
+    }
+    Ok(())
+}

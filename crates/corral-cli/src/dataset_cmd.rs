@@ -1,0 +1,624 @@
+//! `corral dataset validate | stats | merge | filter | recover`: thin wrappers around
+//! `corral_dataset`'s library functions, with tables or `--json` on stdout and progress bars on
+//! stderr (hidden when stderr is not a terminal).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use clap::{Args, ValueEnum};
+use corral_dataset::filter::{Filter, ValidationFilter, filter_dataset, parse_time};
+use corral_dataset::merge::{Progress, merge};
+use corral_dataset::recover::recover;
+use corral_dataset::stats::{GroupBy, dataset_stats};
+use corral_dataset::validate::{GateConfig, GateReport, check_episode};
+use corral_dataset::{DatasetReader, WriterOptions};
+use serde::Serialize;
+
+use crate::config::FileConfig;
+
+/// `println!` that reports a write error instead of panicking, and stops quietly when the
+/// reader of stdout has gone (`corral dataset stats DIR | head`).
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        match writeln!(std::io::stdout().lock(), $($arg)*) {
+            Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => {}
+            r => r.context("while writing to stdout")?,
+        }
+    }};
+}
+
+#[derive(Debug, Args)]
+pub struct ValidateArgs {
+    /// Dataset directory or one shard file.
+    pub path: PathBuf,
+    /// Print the findings as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum ByArg {
+    Operator,
+    Embodiment,
+    Task,
+}
+
+#[derive(Debug, Args)]
+pub struct StatsArgs {
+    /// Dataset directory or one shard file.
+    pub path: PathBuf,
+    /// Group episodes by operator, embodiment or task.
+    #[arg(long)]
+    pub by: Option<ByArg>,
+    /// Print the statistics as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct MergeArgs {
+    /// Input datasets, in order of precedence (the first keeps a contested episode id).
+    #[arg(required = true, num_args = 1..)]
+    pub inputs: Vec<PathBuf>,
+    /// Output dataset directory (must not exist or be empty).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum ValidationArg {
+    Passed,
+    Quarantined,
+}
+
+#[derive(Debug, Args)]
+pub struct FilterArgs {
+    /// Input dataset directory or shard file.
+    pub path: PathBuf,
+    /// Output dataset directory (must not exist or be empty).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Keep episodes of this operator (repeatable: any of them).
+    #[arg(long)]
+    pub operator: Vec<String>,
+    /// Keep episodes of this embodiment (repeatable).
+    #[arg(long)]
+    pub embodiment: Vec<String>,
+    /// Keep episodes of this task (repeatable).
+    #[arg(long)]
+    pub task: Vec<String>,
+    /// Keep successful (`true`) or unsuccessful (`false`) episodes.
+    #[arg(long)]
+    pub success: Option<bool>,
+    /// Keep episodes started at or after this time (UTC `2026-12-14T19:30:00Z`, or ns since
+    /// the Unix epoch).
+    #[arg(long)]
+    pub since: Option<String>,
+    /// Keep episodes started before this time.
+    #[arg(long)]
+    pub until: Option<String>,
+    /// Keep passed or quarantined episodes.
+    #[arg(long)]
+    pub validation: Option<ValidationArg>,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct RecoverArgs {
+    /// Damaged shard file or dataset directory.
+    pub path: PathBuf,
+    /// Write the episodes that survive to this new dataset directory; without it, only report.
+    #[arg(short, long)]
+    pub output: Option<PathBuf>,
+    /// Print the report as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn open(path: &Path) -> anyhow::Result<DatasetReader> {
+    DatasetReader::open(path).with_context(|| format!("while opening {}", path.display()))
+}
+
+fn print_json<T: Serialize>(value: &T) -> anyhow::Result<()> {
+    say!(
+        "{}",
+        serde_json::to_string_pretty(value).context("while encoding JSON")?
+    );
+    Ok(())
+}
+
+/// A progress bar over bytes on stderr; hidden when stderr is not a terminal.
+fn progress_bar(what: &str) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(0);
+    if let Ok(style) = indicatif::ProgressStyle::with_template(
+        "{msg} [{bar:30}] {bytes}/{total_bytes} ({bytes_per_sec}, {eta})",
+    ) {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar.set_message(what.to_owned());
+    bar
+}
+
+fn update(bar: &indicatif::ProgressBar) -> impl FnMut(Progress) + '_ {
+    move |p: Progress| {
+        bar.set_length(p.total);
+        bar.set_position(p.done);
+    }
+}
+
+/// The gate's thresholds: `[archiver.validation]` of the config file, else the defaults.
+pub fn gate_config(file: &FileConfig) -> anyhow::Result<GateConfig> {
+    let gate = file.archiver.validation.clone().unwrap_or_default();
+    gate.check()
+        .map_err(|r| anyhow::anyhow!("[archiver.validation]: {r}"))?;
+    Ok(gate)
+}
+
+#[derive(Serialize)]
+struct EpisodeVerdict {
+    episode_id: String,
+    /// What the dataset says (the archiver's verdict when it was committed).
+    stored: &'static str,
+    /// What the gate says now.
+    passed: bool,
+    report: GateReport,
+}
+
+#[derive(Serialize)]
+struct ValidateSummary {
+    dataset: PathBuf,
+    episodes: usize,
+    failed: usize,
+    gate: GateConfig,
+    results: Vec<EpisodeVerdict>,
+}
+
+/// `corral dataset validate`.
+pub fn validate(args: ValidateArgs, file: &FileConfig) -> anyhow::Result<()> {
+    let gate = gate_config(file)?;
+    let reader = open(&args.path)?;
+    let mut results = Vec::new();
+    let entries = reader.entries();
+    let bar = progress_bar("validating");
+    let mut show = update(&bar);
+    let total = entries.iter().map(|e| e.data_bytes).sum();
+    let mut done = 0;
+    for entry in entries {
+        show(Progress { done, total });
+        done += entry.data_bytes;
+        let id = entry.meta.episode_id.clone();
+        let record = reader
+            .read_episode(&id)
+            .with_context(|| format!("while reading episode {id}"))?;
+        let report = check_episode(&record, &gate);
+        results.push(EpisodeVerdict {
+            episode_id: id,
+            stored: entry.validation.tag(),
+            passed: report.passed(),
+            report,
+        });
+    }
+    drop(show);
+    bar.finish_and_clear();
+    let failed = results.iter().filter(|r| !r.passed).count();
+    let summary = ValidateSummary {
+        dataset: args.path.clone(),
+        episodes: results.len(),
+        failed,
+        gate,
+        results,
+    };
+    if args.json {
+        print_json(&summary)?;
+    } else {
+        for r in &summary.results {
+            if r.passed {
+                continue;
+            }
+            say!("{}  FAILED (stored as {})", r.episode_id, r.stored);
+            for f in &r.report.findings {
+                say!("    {f}");
+            }
+        }
+        say!(
+            "{} episodes checked: {} passed, {} failed",
+            summary.episodes,
+            summary.episodes - failed,
+            failed
+        );
+    }
+    if failed > 0 {
+        bail!(
+            "{failed} of {} episodes fail the validation gate",
+            summary.episodes
+        );
+    }
+    Ok(())
+}
+
+fn fmt_num(v: Option<f64>) -> String {
+    v.map_or_else(|| "-".to_owned(), |v| format!("{v:.4}"))
+}
+
+/// `corral dataset stats`.
+pub fn stats(args: StatsArgs) -> anyhow::Result<()> {
+    let reader = open(&args.path)?;
+    let by = args.by.map(|b| match b {
+        ByArg::Operator => GroupBy::Operator,
+        ByArg::Embodiment => GroupBy::Embodiment,
+        ByArg::Task => GroupBy::Task,
+    });
+    let groups = dataset_stats(&reader, by).context("while reading statistics")?;
+    if args.json {
+        #[derive(Serialize)]
+        struct Out<'a> {
+            key: &'a str,
+            episodes: u64,
+            steps: u64,
+            dimensions: Vec<corral_dataset::stats::DimSummary>,
+        }
+        let out: Vec<Out<'_>> = groups
+            .iter()
+            .map(|g| Out {
+                key: &g.key,
+                episodes: g.episodes,
+                steps: g.stats.steps,
+                dimensions: g.summary(),
+            })
+            .collect();
+        return print_json(&out);
+    }
+    if groups.is_empty() {
+        say!("no episodes");
+    }
+    for g in &groups {
+        say!(
+            "{}: {} episodes, {} steps",
+            g.key,
+            g.episodes,
+            g.stats.steps
+        );
+        say!(
+            "  {:<34} {:>8} {:>11} {:>11} {:>11} {:>11} {:>11} {:>11} {:>11}",
+            "dimension",
+            "n",
+            "mean",
+            "std",
+            "min",
+            "q01",
+            "q50",
+            "q99",
+            "max"
+        );
+        for d in g.summary() {
+            say!(
+                "  {:<34} {:>8} {:>11} {:>11} {:>11} {:>11} {:>11} {:>11} {:>11}",
+                format!("{}.{}", d.group, d.name),
+                d.n,
+                fmt_num(d.mean),
+                fmt_num(d.std),
+                fmt_num(d.min),
+                fmt_num(d.q01),
+                fmt_num(d.q50),
+                fmt_num(d.q99),
+                fmt_num(d.max)
+            );
+        }
+    }
+    Ok(())
+}
+
+/// `corral dataset merge`.
+pub fn merge_cmd(args: MergeArgs) -> anyhow::Result<()> {
+    let bar = progress_bar("merging");
+    let summary = merge(
+        &args.inputs,
+        &args.output,
+        WriterOptions::default(),
+        &mut update(&bar),
+    )
+    .with_context(|| format!("while merging into {}", args.output.display()))?;
+    bar.finish_and_clear();
+    if args.json {
+        return print_json(&summary);
+    }
+    say!(
+        "{}: {} episodes ({} shards copied as they were with {} episodes, {} episodes \
+         rewritten), {} duplicates dropped, {} renamed",
+        summary.output.display(),
+        summary.episodes,
+        summary.shards_copied,
+        summary.episodes_copied,
+        summary.episodes_rewritten,
+        summary.duplicates,
+        summary.renamed.len()
+    );
+    for r in &summary.renamed {
+        say!(
+            "  renamed {} → {} (from {})",
+            r.from,
+            r.to,
+            r.dataset.display()
+        );
+    }
+    Ok(())
+}
+
+/// `corral dataset filter`.
+pub fn filter(args: FilterArgs) -> anyhow::Result<()> {
+    let time = |s: &Option<String>, flag: &str| -> anyhow::Result<Option<u64>> {
+        s.as_deref()
+            .map(parse_time)
+            .transpose()
+            .map_err(|e| anyhow::anyhow!("{flag}: {e}"))
+    };
+    let filter = Filter {
+        operators: args.operator,
+        embodiments: args.embodiment,
+        tasks: args.task,
+        success: args.success,
+        since_ns: time(&args.since, "--since")?,
+        until_ns: time(&args.until, "--until")?,
+        validation: args.validation.map(|v| match v {
+            ValidationArg::Passed => ValidationFilter::Passed,
+            ValidationArg::Quarantined => ValidationFilter::Quarantined,
+        }),
+    };
+    let bar = progress_bar("filtering");
+    let summary = filter_dataset(
+        &args.path,
+        &args.output,
+        &filter,
+        WriterOptions::default(),
+        &mut update(&bar),
+    )
+    .with_context(|| format!("while filtering {}", args.path.display()))?;
+    bar.finish_and_clear();
+    if args.json {
+        return print_json(&summary);
+    }
+    say!(
+        "{}: {} of {} episodes selected",
+        summary.output.display(),
+        summary.selected.len(),
+        summary.considered
+    );
+    Ok(())
+}
+
+/// `corral dataset recover`.
+pub fn recover_cmd(args: RecoverArgs) -> anyhow::Result<()> {
+    let report = recover(&args.path, args.output.as_deref(), WriterOptions::default())
+        .with_context(|| format!("while recovering {}", args.path.display()))?;
+    if args.json {
+        return print_json(&report);
+    }
+    for s in &report.shards {
+        say!(
+            "{}: {} episodes kept{}",
+            s.path.display(),
+            s.kept.len(),
+            if s.finished { "" } else { " (no footer)" }
+        );
+    }
+    if report.lost.is_empty() {
+        say!("nothing lost");
+    }
+    for l in &report.lost {
+        say!(
+            "  lost {} ({} bytes{}): {}",
+            l.episode_id.as_deref().unwrap_or("an unnamed episode"),
+            l.bytes,
+            l.offset
+                .map_or_else(String::new, |o| format!(" at byte {o}")),
+            l.reason
+        );
+    }
+    match &report.output {
+        Some(out) => say!(
+            "{} episodes written to {}",
+            report.kept().len(),
+            out.display()
+        ),
+        None => say!("(report only: pass -o DIR to write the episodes that survive)"),
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use corral_dataset::{CommitTags, DatasetWriter, Validation};
+    use corral_wire::record::{
+        ActionKind, ActionSpace, EpisodeMeta, EpisodeOutcome, RobotState, Step, StepTimes,
+    };
+    use corral_wire::worker_to_archiver::EpisodeRecord;
+
+    use super::*;
+
+    fn episode(id: &str, steps: u32) -> EpisodeRecord {
+        let start: u64 = 1_760_000_000_000_000_000;
+        let steps: Vec<Step> = (0..steps)
+            .map(|i| Step {
+                episode_id: id.into(),
+                task_id: "pendulum-swingup".into(),
+                index: i,
+                times: StepTimes {
+                    sim_time_s: 0.02 * f64::from(i + 1),
+                    worker_wall_ns: start + u64::from(i + 1) * 20_000_000,
+                    operator_sent_ns: None,
+                    worker_received_ns: None,
+                },
+                state: RobotState {
+                    joint_positions: vec![0.1 * f64::from(i)],
+                    joint_velocities: vec![0.0],
+                    ee_pose: None,
+                },
+                gripper: None,
+                action_commanded: None,
+                action_seq: None,
+                action_executed: vec![0.0],
+                reward: 0.0,
+                success: false,
+                images: vec![],
+                objects: vec![],
+            })
+            .collect();
+        EpisodeRecord {
+            meta: EpisodeMeta {
+                episode_id: id.into(),
+                task_id: "pendulum-swingup".into(),
+                operator_id: "alice".into(),
+                proficiency: String::new(),
+                embodiment: "pendulum".into(),
+                instruction: "swing up".into(),
+                control_rate_hz: 50.0,
+                seed: 0,
+                success: false,
+                outcome: EpisodeOutcome::Truncated,
+                length: steps.len() as u32,
+                started_at_ns: start,
+                ended_at_ns: start + 1,
+                session_id: "s1".into(),
+                worker_id: "w1".into(),
+                software_version: "0.1.0".into(),
+                joint_names: vec!["hinge".into()],
+                action_space: ActionSpace {
+                    kind: ActionKind::JointEfforts,
+                    low: vec![-2.0],
+                    high: vec![2.0],
+                    names: vec!["hinge".into()],
+                },
+                env_config: String::new(),
+                lockstep: false,
+            },
+            steps,
+        }
+    }
+
+    fn dataset(dir: &Path, episodes: &[EpisodeRecord]) {
+        let mut w = DatasetWriter::create_or_open(dir, WriterOptions::default()).unwrap();
+        for e in episodes {
+            let v = if e.steps.len() < 5 {
+                Validation::Quarantined(vec!["too_short: 2 steps".into()])
+            } else {
+                Validation::Passed
+            };
+            let tags = CommitTags {
+                validation: v,
+                ..CommitTags::default()
+            };
+            w.commit_with(e, &tags).unwrap();
+        }
+        w.finish().unwrap();
+    }
+
+    #[test]
+    fn validate_fails_and_says_so_when_an_episode_fails() {
+        let tmp = tempfile::tempdir().unwrap();
+        let good = tmp.path().join("good");
+        dataset(&good, &[episode("s1-e000", 10)]);
+        let args = |path: &Path| ValidateArgs {
+            path: path.to_owned(),
+            json: true,
+        };
+        validate(args(&good), &FileConfig::default()).unwrap();
+        let bad = tmp.path().join("bad");
+        dataset(&bad, &[episode("s1-e000", 10), episode("s1-e001", 2)]);
+        let err = validate(args(&bad), &FileConfig::default()).unwrap_err();
+        assert!(
+            err.to_string()
+                .contains("1 of 2 episodes fail the validation gate"),
+            "{err}"
+        );
+        // A missing directory and a file that is not a dataset are clear errors.
+        let err = validate(args(&tmp.path().join("nope")), &FileConfig::default()).unwrap_err();
+        assert!(format!("{err:#}").contains("while opening"), "{err:#}");
+        let text = tmp.path().join("notes.mcap");
+        std::fs::write(&text, "not an mcap file").unwrap();
+        let err = validate(args(&text), &FileConfig::default()).unwrap_err();
+        assert!(
+            format!("{err:#}").contains("not a corral dataset"),
+            "{err:#}"
+        );
+    }
+
+    #[test]
+    fn stats_merge_filter_and_recover_run_end_to_end() {
+        let tmp = tempfile::tempdir().unwrap();
+        let a = tmp.path().join("a");
+        dataset(&a, &[episode("s1-e000", 10), episode("s1-e001", 2)]);
+        let b = tmp.path().join("b");
+        dataset(&b, &[episode("s2-e000", 12)]);
+        for by in [None, Some(ByArg::Operator), Some(ByArg::Task)] {
+            stats(StatsArgs {
+                path: a.clone(),
+                by,
+                json: by.is_some(),
+            })
+            .unwrap();
+        }
+        let merged = tmp.path().join("merged");
+        merge_cmd(MergeArgs {
+            inputs: vec![a.clone(), b.clone(), a.clone()],
+            output: merged.clone(),
+            json: true,
+        })
+        .unwrap();
+        assert_eq!(DatasetReader::open(&merged).unwrap().episodes().len(), 3);
+        let passed = tmp.path().join("passed");
+        filter(FilterArgs {
+            path: merged.clone(),
+            output: passed.clone(),
+            operator: vec!["alice".into()],
+            embodiment: vec![],
+            task: vec![],
+            success: Some(false),
+            since: Some("2025-01-01".into()),
+            until: None,
+            validation: Some(ValidationArg::Passed),
+            json: false,
+        })
+        .unwrap();
+        let ids: Vec<String> = DatasetReader::open(&passed)
+            .unwrap()
+            .episodes()
+            .iter()
+            .map(|m| m.episode_id.clone())
+            .collect();
+        assert_eq!(ids.len(), 2);
+        assert!(!ids.contains(&"s1-e001".to_owned()));
+        let bad_time = filter(FilterArgs {
+            path: merged.clone(),
+            output: tmp.path().join("x"),
+            operator: vec![],
+            embodiment: vec![],
+            task: vec![],
+            success: None,
+            since: Some("last tuesday".into()),
+            until: None,
+            validation: None,
+            json: false,
+        })
+        .unwrap_err();
+        assert!(bad_time.to_string().contains("--since"), "{bad_time}");
+        recover_cmd(RecoverArgs {
+            path: merged.clone(),
+            output: Some(tmp.path().join("recovered")),
+            json: true,
+        })
+        .unwrap();
+        assert_eq!(
+            DatasetReader::open(&tmp.path().join("recovered"))
+                .unwrap()
+                .episodes()
+                .len(),
+            3
+        );
+    }
+}

@@ -1,0 +1,1279 @@
+//! `corral dataset audit`: who collected what, how well, in which style, and where the dataset
+//! is lopsided.
+//!
+//! A dataset collected from many operators is only as diverse as its operators: one person's
+//! habits dominating a task, a few episodes from a stalled worker or a wildly different
+//! operator, or a plan line that is short of people are all invisible in `dataset info`. The
+//! audit reads every episode once and computes, per operator and per task × embodiment:
+//!
+//! * success rates with Wilson 95 % intervals (honest for the small counts of one operator);
+//! * episode length, **action magnitude** (mean |a| per dimension, divided by the action space's
+//!   bound `max(|low|, |high|)`) and **jerk** (mean |Δ²a| per control step², divided by the
+//!   dimension's range `high − low`), so that robots with different units compare;
+//! * achieved control rate from the worker's wall clock (not for lockstep episodes) and the
+//!   operator → worker latency (`worker_received_ns − operator_sent_ns`, once per distinct
+//!   action; the two clocks belong to different machines, so offsets show up here too);
+//! * style-bias flags (one operator above a share, or a single operator, per task × embodiment),
+//!   outlier episodes (robust z-scores from median and MAD within each task × embodiment) and,
+//!   given a plan, how far each plan line is.
+//!
+//! Everything but [`audit_dir`] is pure: [`EpisodeMetrics::from_record`] turns one episode into
+//! numbers and [`audit`] turns those into an [`AuditReport`], which prints as aligned text
+//! ([`std::fmt::Display`]), serialises as JSON and renders as a self-contained HTML page with SVG
+//! plots ([`render_html`]).
+//!
+//! ```
+//! use corral_dataset::audit::{wilson_interval, robust_z_scores};
+//!
+//! let ci = wilson_interval(8, 10).unwrap();
+//! assert!((ci.low - 0.4902).abs() < 1e-4 && (ci.high - 0.9433).abs() < 1e-4);
+//! let z = robust_z_scores(&[20.0, 21.0, 22.0, 19.0, 20.0, 200.0]);
+//! assert!(z[5] > 3.5 && z[..5].iter().all(|z| z.abs() < 3.5));
+//! ```
+
+mod html;
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::fmt;
+use std::path::Path;
+
+use corral_wire::record::{ActionKind, ActionSpace, EpisodeOutcome};
+use corral_wire::teleop_to_worker::ActionPayload;
+use corral_wire::worker_to_archiver::EpisodeRecord;
+use serde::Serialize;
+
+pub use html::render_html;
+
+use crate::{DatasetError, DatasetReader};
+
+/// Two-sided 95 % normal quantile, used by [`wilson_interval`].
+const Z95: f64 = 1.959_963_984_540_054;
+
+/// Scale factor that makes the MAD a consistent estimator of the standard deviation of a normal
+/// distribution (Iglewicz and Hoaglin's modified z-score: `0.6745 (x − median) / MAD`).
+const MAD_Z: f64 = 0.6745;
+
+/// Fallback when the MAD is zero (more than half the values equal): `(x − median) / (1.253314 ·
+/// mean absolute deviation)`.
+const MEAN_AD_Z: f64 = 1.253_314;
+
+/// Tunable thresholds of an audit.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AuditOptions {
+    /// A task × embodiment is flagged when one operator's share of its episodes exceeds this, in
+    /// (0, 1]. A plan line's own `max_share` replaces it for that line when a plan is given.
+    pub max_share: f64,
+    /// Episodes whose robust z-score exceeds this in absolute value are outliers.
+    pub outlier_z: f64,
+    /// Fewest episodes (with a value for the metric) a task × embodiment needs before outliers
+    /// are looked for in it.
+    pub outlier_min_episodes: usize,
+}
+
+impl Default for AuditOptions {
+    fn default() -> Self {
+        AuditOptions {
+            max_share: 0.5,
+            outlier_z: 3.5,
+            outlier_min_episodes: 5,
+        }
+    }
+}
+
+/// What counts towards a plan line's target (mirrors the coordinator's plan `count`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlanCountMode {
+    /// Successful, non-aborted episodes.
+    Successes,
+    /// Every non-aborted episode.
+    Committed,
+}
+
+/// One line of a collection plan, as the audit needs it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PlanLine {
+    /// Task id.
+    pub task_id: String,
+    /// Embodiment.
+    pub embodiment: String,
+    /// Episodes wanted (counted per [`AuditPlan::count`]).
+    pub target: u32,
+    /// Distinct operators that must contribute.
+    pub min_operators: u32,
+    /// Largest share of the line one operator may collect, in (0, 1].
+    pub max_share: f64,
+}
+
+/// A collection plan, as the audit needs it (the CLI converts `config/plan.toml`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AuditPlan {
+    /// What counts towards targets.
+    pub count: PlanCountMode,
+    /// The lines, in file order.
+    pub lines: Vec<PlanLine>,
+}
+
+/// A closed interval `[low, high]`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Interval {
+    /// Lower end.
+    pub low: f64,
+    /// Upper end.
+    pub high: f64,
+}
+
+/// The numbers of one episode that the audit aggregates.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EpisodeMetrics {
+    /// Episode id.
+    pub episode_id: String,
+    /// Operator id.
+    pub operator_id: String,
+    /// Operator proficiency label; empty if unknown.
+    pub proficiency: String,
+    /// Embodiment.
+    pub embodiment: String,
+    /// Task id.
+    pub task_id: String,
+    /// Whether the task's success condition was met.
+    pub success: bool,
+    /// How the episode ended.
+    pub outcome: EpisodeOutcome,
+    /// Steps.
+    pub length: u32,
+    /// Mean over steps and bounded dimensions of |a_d| / max(|low_d|, |high_d|), dimensionless
+    /// (0 = neutral, 1 = at the bound); `None` when no step has a commanded action of the
+    /// episode's kind or no dimension is bounded (discrete actions have no magnitude).
+    pub action_magnitude: Option<f64>,
+    /// Mean over steps and bounded dimensions of |a_t − 2a_{t−1} + a_{t−2}| / (high_d − low_d),
+    /// per control step² (dimensionless); `None` without three consecutive commanded actions.
+    /// Discrete actions use the choice index over `n − 1`.
+    pub jerk: Option<f64>,
+    /// Steps per second of worker wall clock, `(length − 1) / (last − first worker_wall_ns)`,
+    /// Hz; `None` for lockstep episodes and episodes shorter than two steps.
+    pub achieved_rate_hz: Option<f64>,
+    /// Nominal control rate, Hz.
+    pub control_rate_hz: f64,
+    /// Stepped once per action instead of on the clock.
+    pub lockstep: bool,
+    /// `worker_received_ns − operator_sent_ns` of every distinct applied action, ns (negative
+    /// when the operator's clock runs ahead of the worker's).
+    #[serde(skip)]
+    pub latencies_ns: Vec<i64>,
+    /// Quarantine reasons from the episode's `validation` tag: empty when it passed, `None` when
+    /// not known (metrics built without a dataset).
+    pub quarantine_reasons: Option<Vec<String>>,
+}
+
+/// Per-dimension normalisers of an action space.
+#[derive(Debug, Clone, Copy)]
+struct Dim {
+    /// Divisor of |a| for the magnitude, `max(|low|, |high|)`; `None` if unbounded or zero.
+    scale: Option<f64>,
+    /// Divisor of |Δ²a| for the jerk, `high − low`; `None` if unbounded or zero.
+    range: Option<f64>,
+}
+
+fn dims_of(space: &ActionSpace) -> Vec<Dim> {
+    if let ActionKind::Discrete { n } = space.kind {
+        let range = (n >= 2).then(|| f64::from(n - 1));
+        return vec![Dim { scale: None, range }];
+    }
+    let positive = |v: f64| (v.is_finite() && v > 0.0).then_some(v);
+    space
+        .low
+        .iter()
+        .zip(&space.high)
+        .map(|(&low, &high)| Dim {
+            scale: positive(low.abs().max(high.abs())),
+            range: positive(high - low),
+        })
+        .collect()
+}
+
+/// The commanded action as one value per dimension of `space`, or `None` when its kind or size
+/// does not match the space (the worker would have refused it; nothing to measure).
+fn action_values(space: &ActionSpace, action: &ActionPayload) -> Option<Vec<f64>> {
+    let values = match (space.kind, action) {
+        (ActionKind::Discrete { .. }, ActionPayload::Discrete(v)) => {
+            return Some(vec![f64::from(*v)]);
+        }
+        (ActionKind::JointEfforts, ActionPayload::JointEfforts(_))
+        | (ActionKind::JointPositions, ActionPayload::JointPositions(_))
+        | (ActionKind::EndEffectorDelta, ActionPayload::EndEffectorDelta { .. })
+        | (ActionKind::Gripper, ActionPayload::Gripper(_)) => action.values(),
+        _ => return None,
+    };
+    (values.len() == space.low.len() && values.iter().all(|v| v.is_finite())).then_some(values)
+}
+
+/// Running mean.
+#[derive(Debug, Default, Clone, Copy)]
+struct Mean {
+    sum: f64,
+    n: u64,
+}
+
+impl Mean {
+    fn add(&mut self, v: f64) {
+        self.sum += v;
+        self.n += 1;
+    }
+
+    fn get(self) -> Option<f64> {
+        // Counts stay far below 2^53.
+        #[allow(clippy::cast_precision_loss)]
+        (self.n > 0).then(|| self.sum / self.n as f64)
+    }
+}
+
+impl EpisodeMetrics {
+    /// Measures one episode. Never fails: malformed or missing values only make a metric
+    /// `None`.
+    pub fn from_record(record: &EpisodeRecord) -> EpisodeMetrics {
+        let meta = &record.meta;
+        let dims = dims_of(&meta.action_space);
+        let mut magnitude = Mean::default();
+        let mut jerk = Mean::default();
+        // The last two consecutive commanded actions, oldest first.
+        let mut history: Vec<Vec<f64>> = Vec::with_capacity(3);
+        let mut latencies = Vec::new();
+        let mut last_action_times = None;
+        for step in &record.steps {
+            let values = step
+                .action_commanded
+                .as_ref()
+                .and_then(|a| action_values(&meta.action_space, a));
+            let Some(values) = values else {
+                history.clear();
+                continue;
+            };
+            for (dim, v) in dims.iter().zip(&values) {
+                if let Some(scale) = dim.scale {
+                    magnitude.add(v.abs() / scale);
+                }
+            }
+            if history.len() == 2 {
+                for (d, dim) in dims.iter().enumerate() {
+                    if let Some(range) = dim.range {
+                        let second = values[d] - 2.0 * history[1][d] + history[0][d];
+                        jerk.add(second.abs() / range);
+                    }
+                }
+                history.remove(0);
+            }
+            history.push(values);
+
+            let times = &step.times;
+            if let (Some(sent), Some(received)) = (times.operator_sent_ns, times.worker_received_ns)
+            {
+                let key = (step.action_seq, sent, received);
+                if last_action_times != Some(key) {
+                    last_action_times = Some(key);
+                    let latency = i128::from(received) - i128::from(sent);
+                    latencies.push(i64::try_from(latency).unwrap_or(if latency < 0 {
+                        i64::MIN
+                    } else {
+                        i64::MAX
+                    }));
+                }
+            }
+        }
+        let achieved_rate_hz = match (record.steps.first(), record.steps.last()) {
+            (Some(first), Some(last)) if !meta.lockstep && record.steps.len() >= 2 => {
+                let span_ns = last
+                    .times
+                    .worker_wall_ns
+                    .saturating_sub(first.times.worker_wall_ns);
+                // Display statistics; nanosecond spans and step counts are far below 2^53.
+                #[allow(clippy::cast_precision_loss)]
+                (span_ns > 0).then(|| (record.steps.len() - 1) as f64 / (span_ns as f64 * 1e-9))
+            }
+            _ => None,
+        };
+        EpisodeMetrics {
+            episode_id: meta.episode_id.clone(),
+            operator_id: meta.operator_id.clone(),
+            proficiency: meta.proficiency.clone(),
+            embodiment: meta.embodiment.clone(),
+            task_id: meta.task_id.clone(),
+            success: meta.success,
+            outcome: meta.outcome,
+            length: meta.length,
+            action_magnitude: magnitude.get(),
+            jerk: jerk.get(),
+            achieved_rate_hz,
+            control_rate_hz: meta.control_rate_hz,
+            lockstep: meta.lockstep,
+            latencies_ns: latencies,
+            quarantine_reasons: None,
+        }
+    }
+}
+
+/// One row of the per-operator table.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct OperatorRow {
+    /// Operator id.
+    pub operator_id: String,
+    /// Proficiency labels seen on the operator's episodes (normally one), `,`-joined.
+    pub proficiency: String,
+    /// Episodes.
+    pub episodes: u64,
+    /// Successful episodes.
+    pub successes: u64,
+    /// `successes / episodes`.
+    pub success_rate: Option<f64>,
+    /// Wilson 95 % interval of the success rate.
+    pub success_interval: Option<Interval>,
+    /// Mean episode length, steps.
+    pub length_mean: Option<f64>,
+    /// Sample standard deviation of the episode length, steps (`None` below two episodes).
+    pub length_std: Option<f64>,
+    /// Mean over episodes of [`EpisodeMetrics::action_magnitude`] (dimensionless).
+    pub action_magnitude: Option<f64>,
+    /// Mean over episodes of [`EpisodeMetrics::jerk`] (dimensionless, per step²).
+    pub jerk: Option<f64>,
+    /// Mean achieved control rate of the non-lockstep episodes, Hz.
+    pub achieved_rate_hz: Option<f64>,
+    /// Mean nominal control rate of those same episodes, Hz.
+    pub nominal_rate_hz: Option<f64>,
+    /// Episodes run in lockstep (no achieved rate).
+    pub lockstep_episodes: u64,
+    /// Median operator → worker latency over all distinct actions, ms.
+    pub latency_p50_ms: Option<f64>,
+    /// 99th percentile of that latency, ms.
+    pub latency_p99_ms: Option<f64>,
+    /// Distinct actions the latency figures come from.
+    pub latency_samples: u64,
+    /// Embodiments the operator collected on.
+    pub embodiments: Vec<String>,
+    /// Tasks the operator collected.
+    pub tasks: Vec<String>,
+}
+
+/// One row of the per task × embodiment table.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct GroupRow {
+    /// Task id.
+    pub task_id: String,
+    /// Embodiment.
+    pub embodiment: String,
+    /// Episodes.
+    pub episodes: u64,
+    /// Successful episodes.
+    pub successes: u64,
+    /// `successes / episodes`.
+    pub success_rate: Option<f64>,
+    /// Wilson 95 % interval of the success rate.
+    pub success_interval: Option<Interval>,
+    /// Episodes per operator.
+    pub per_operator: BTreeMap<String, u64>,
+    /// The operator with the most episodes (the first by id on a tie).
+    pub top_operator: String,
+    /// That operator's share of the episodes, in [0, 1].
+    pub top_share: f64,
+}
+
+/// Why a task × embodiment is flagged for style bias.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BiasKind {
+    /// Only one operator contributed.
+    SingleOperator,
+    /// One operator's share is above the threshold.
+    ShareExceeded,
+}
+
+/// A style-bias flag.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BiasFlag {
+    /// Task id.
+    pub task_id: String,
+    /// Embodiment.
+    pub embodiment: String,
+    /// Why.
+    pub kind: BiasKind,
+    /// The dominating operator.
+    pub operator_id: String,
+    /// Their share of the episodes, in [0, 1].
+    pub share: f64,
+    /// The share allowed here, in (0, 1].
+    pub threshold: f64,
+    /// Episodes of the task × embodiment.
+    pub episodes: u64,
+}
+
+/// A metric that outliers are looked for in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Metric {
+    /// Episode length, steps.
+    Length,
+    /// [`EpisodeMetrics::action_magnitude`].
+    ActionMagnitude,
+    /// [`EpisodeMetrics::jerk`].
+    Jerk,
+}
+
+impl Metric {
+    /// Every metric, in table order.
+    pub const ALL: [Metric; 3] = [Metric::Length, Metric::ActionMagnitude, Metric::Jerk];
+
+    /// Name as printed.
+    pub fn name(self) -> &'static str {
+        match self {
+            Metric::Length => "length",
+            Metric::ActionMagnitude => "action_magnitude",
+            Metric::Jerk => "jerk",
+        }
+    }
+
+    /// The metric's value for an episode.
+    pub fn of(self, e: &EpisodeMetrics) -> Option<f64> {
+        match self {
+            Metric::Length => Some(f64::from(e.length)),
+            Metric::ActionMagnitude => e.action_magnitude,
+            Metric::Jerk => e.jerk,
+        }
+    }
+}
+
+/// An outlier episode.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Outlier {
+    /// Episode id.
+    pub episode_id: String,
+    /// Operator id.
+    pub operator_id: String,
+    /// Task id.
+    pub task_id: String,
+    /// Embodiment.
+    pub embodiment: String,
+    /// Which metric.
+    pub metric: Metric,
+    /// The episode's value.
+    pub value: f64,
+    /// Median of the metric over the task × embodiment.
+    pub median: f64,
+    /// Robust z-score.
+    pub z: f64,
+}
+
+/// Progress of one plan line.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PlanProgress {
+    /// The line.
+    pub line: PlanLine,
+    /// Episodes that count towards the target (per the plan's count mode).
+    pub counted: u64,
+    /// Successful non-aborted episodes.
+    pub successful: u64,
+    /// Non-aborted episodes, successful or not.
+    pub committed: u64,
+    /// Distinct operators among the counted episodes.
+    pub operators: u64,
+    /// Largest share of one operator among the counted episodes, in [0, 1].
+    pub top_share: f64,
+    /// Target reached and enough distinct operators.
+    pub complete: bool,
+}
+
+/// The plan section of a report.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PlanReport {
+    /// What counts towards targets.
+    pub count: PlanCountMode,
+    /// One entry per plan line, in plan order.
+    pub lines: Vec<PlanProgress>,
+    /// Task × embodiment pairs in the dataset that no plan line names.
+    pub unplanned: Vec<(String, String)>,
+}
+
+/// A quarantined episode and why.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct QuarantinedEpisode {
+    /// Episode id.
+    pub episode_id: String,
+    /// Operator id.
+    pub operator_id: String,
+    /// Reasons.
+    pub reasons: Vec<String>,
+}
+
+/// The validation section of a report.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ValidationSummary {
+    /// Whether any episode carries validation results; when false the other fields are empty.
+    pub available: bool,
+    /// Episodes that passed.
+    pub passed: u64,
+    /// Quarantined episodes per reason.
+    pub reasons: BTreeMap<String, u64>,
+    /// Every quarantined episode.
+    pub quarantined: Vec<QuarantinedEpisode>,
+}
+
+/// An episode the audit could not read (listed, not fatal: the audit covers the rest).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct UnreadableEpisode {
+    /// Episode id.
+    pub episode_id: String,
+    /// The error.
+    pub error: String,
+}
+
+/// Everything `corral dataset audit` reports.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AuditReport {
+    /// Dataset audited (as given).
+    pub dataset: String,
+    /// Episodes audited.
+    pub episodes: u64,
+    /// Steps over those episodes.
+    pub steps: u64,
+    /// Thresholds used.
+    pub options: AuditOptions,
+    /// Per operator, by id.
+    pub operators: Vec<OperatorRow>,
+    /// Per task × embodiment, by task then embodiment.
+    pub groups: Vec<GroupRow>,
+    /// Style-bias flags, in group order.
+    pub bias_flags: Vec<BiasFlag>,
+    /// Outlier episodes, largest |z| first.
+    pub outliers: Vec<Outlier>,
+    /// Plan completion, when a plan was given.
+    pub plan: Option<PlanReport>,
+    /// Validation and quarantine.
+    pub validation: ValidationSummary,
+    /// Episodes listed by the dataset that could not be read.
+    pub unreadable: Vec<UnreadableEpisode>,
+    /// The per-episode numbers everything above comes from (the HTML plots use them; left out of
+    /// the JSON to keep it small).
+    #[serde(skip)]
+    pub episode_metrics: Vec<EpisodeMetrics>,
+}
+
+/// Wilson score interval (95 %) for `successes` out of `n`; `None` when `n` is 0.
+pub fn wilson_interval(successes: u64, n: u64) -> Option<Interval> {
+    if n == 0 {
+        return None;
+    }
+    // Counts stay far below 2^53.
+    #[allow(clippy::cast_precision_loss)]
+    let (k, n) = (successes.min(n) as f64, n as f64);
+    let p = k / n;
+    let z2 = Z95 * Z95;
+    let denominator = 1.0 + z2 / n;
+    let centre = (p + z2 / (2.0 * n)) / denominator;
+    let half = Z95 * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt() / denominator;
+    Some(Interval {
+        low: (centre - half).max(0.0),
+        high: (centre + half).min(1.0),
+    })
+}
+
+/// Median of finite values (the mean of the middle two for an even count); `None` when empty.
+pub fn median(values: &[f64]) -> Option<f64> {
+    let mut sorted = values.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    percentile_sorted(&sorted, 0.5)
+}
+
+/// The `q`-quantile (`q` in [0, 1]) of sorted values by linear interpolation between closest
+/// ranks; `None` when empty.
+pub fn percentile_sorted(sorted: &[f64], q: f64) -> Option<f64> {
+    let last = sorted.len().checked_sub(1)?;
+    // Index arithmetic on lengths far below 2^53.
+    #[allow(
+        clippy::cast_precision_loss,
+        clippy::cast_possible_truncation,
+        clippy::cast_sign_loss
+    )]
+    {
+        let position = q.clamp(0.0, 1.0) * last as f64;
+        let below = position.floor() as usize;
+        let above = (below + 1).min(last);
+        let fraction = position - below as f64;
+        Some(sorted[below] + (sorted[above] - sorted[below]) * fraction)
+    }
+}
+
+/// Robust z-scores: `0.6745 (x − median) / MAD`; when the MAD is zero, `(x − median) / (1.253314
+/// × mean absolute deviation)`; all zeros when every value is the same. Same length as `values`.
+pub fn robust_z_scores(values: &[f64]) -> Vec<f64> {
+    let Some(centre) = median(values) else {
+        return Vec::new();
+    };
+    let deviations: Vec<f64> = values.iter().map(|v| (v - centre).abs()).collect();
+    let mad = median(&deviations).unwrap_or(0.0);
+    if mad > 0.0 {
+        return values.iter().map(|v| MAD_Z * (v - centre) / mad).collect();
+    }
+    let mut mean_ad = Mean::default();
+    deviations.iter().for_each(|&d| mean_ad.add(d));
+    match mean_ad.get() {
+        Some(m) if m > 0.0 => values
+            .iter()
+            .map(|v| (v - centre) / (MEAN_AD_Z * m))
+            .collect(),
+        _ => vec![0.0; values.len()],
+    }
+}
+
+fn mean_std(values: &[f64]) -> (Option<f64>, Option<f64>) {
+    let mut mean = Mean::default();
+    values.iter().for_each(|&v| mean.add(v));
+    let Some(m) = mean.get() else {
+        return (None, None);
+    };
+    if values.len() < 2 {
+        return (Some(m), None);
+    }
+    let squares: f64 = values.iter().map(|v| (v - m) * (v - m)).sum();
+    // Counts stay far below 2^53.
+    #[allow(clippy::cast_precision_loss)]
+    let std = (squares / (values.len() - 1) as f64).sqrt();
+    (Some(m), Some(std))
+}
+
+fn mean_of(values: impl Iterator<Item = f64>) -> Option<f64> {
+    let mut mean = Mean::default();
+    values.for_each(|v| mean.add(v));
+    mean.get()
+}
+
+fn share(part: u64, whole: u64) -> f64 {
+    // Counts stay far below 2^53.
+    #[allow(clippy::cast_precision_loss)]
+    if whole == 0 {
+        0.0
+    } else {
+        part as f64 / whole as f64
+    }
+}
+
+fn rate(successes: u64, n: u64) -> Option<f64> {
+    (n > 0).then(|| share(successes, n))
+}
+
+/// The operator with the most episodes (first by id on a tie) and their count.
+fn top(per_operator: &BTreeMap<String, u64>) -> (String, u64) {
+    per_operator
+        .iter()
+        .fold((String::new(), 0), |(best, most), (op, &n)| {
+            if n > most {
+                (op.clone(), n)
+            } else {
+                (best, most)
+            }
+        })
+}
+
+fn operator_row(operator_id: &str, episodes: &[&EpisodeMetrics]) -> OperatorRow {
+    let n = episodes.len() as u64;
+    let successes = episodes.iter().filter(|e| e.success).count() as u64;
+    let lengths: Vec<f64> = episodes.iter().map(|e| f64::from(e.length)).collect();
+    let (length_mean, length_std) = mean_std(&lengths);
+    let clocked: Vec<&&EpisodeMetrics> = episodes
+        .iter()
+        .filter(|e| e.achieved_rate_hz.is_some())
+        .collect();
+    let mut latencies: Vec<f64> = episodes
+        .iter()
+        .flat_map(|e| e.latencies_ns.iter())
+        // Display statistics: ns → ms.
+        .map(|&ns| {
+            #[allow(clippy::cast_precision_loss)]
+            let ms = ns as f64 / 1e6;
+            ms
+        })
+        .collect();
+    latencies.sort_by(f64::total_cmp);
+    let labels: BTreeSet<&str> = episodes
+        .iter()
+        .map(|e| e.proficiency.as_str())
+        .filter(|p| !p.is_empty())
+        .collect();
+    OperatorRow {
+        operator_id: operator_id.to_owned(),
+        proficiency: labels.into_iter().collect::<Vec<_>>().join(","),
+        episodes: n,
+        successes,
+        success_rate: rate(successes, n),
+        success_interval: wilson_interval(successes, n),
+        length_mean,
+        length_std,
+        action_magnitude: mean_of(episodes.iter().filter_map(|e| e.action_magnitude)),
+        jerk: mean_of(episodes.iter().filter_map(|e| e.jerk)),
+        achieved_rate_hz: mean_of(clocked.iter().filter_map(|e| e.achieved_rate_hz)),
+        nominal_rate_hz: mean_of(clocked.iter().map(|e| e.control_rate_hz)),
+        lockstep_episodes: episodes.iter().filter(|e| e.lockstep).count() as u64,
+        latency_p50_ms: percentile_sorted(&latencies, 0.5),
+        latency_p99_ms: percentile_sorted(&latencies, 0.99),
+        latency_samples: latencies.len() as u64,
+        embodiments: episodes
+            .iter()
+            .map(|e| e.embodiment.clone())
+            .collect::<BTreeSet<_>>()
+            .into_iter()
+            .collect(),
+        tasks: episodes
+            .iter()
+            .map(|e| e.task_id.clone())
+            .collect::<BTreeSet<_>>()
+            .into_iter()
+            .collect(),
+    }
+}
+
+fn counts_for_plan(e: &EpisodeMetrics, count: PlanCountMode) -> bool {
+    e.outcome != EpisodeOutcome::Aborted && (count == PlanCountMode::Committed || e.success)
+}
+
+/// Audits measured episodes. Pure: the same input gives the same report.
+pub fn audit(
+    dataset: &str,
+    episodes: Vec<EpisodeMetrics>,
+    options: &AuditOptions,
+    plan: Option<&AuditPlan>,
+) -> AuditReport {
+    let mut by_operator: BTreeMap<&str, Vec<&EpisodeMetrics>> = BTreeMap::new();
+    let mut by_group: BTreeMap<(&str, &str), Vec<&EpisodeMetrics>> = BTreeMap::new();
+    for e in &episodes {
+        by_operator.entry(&e.operator_id).or_default().push(e);
+        by_group
+            .entry((&e.task_id, &e.embodiment))
+            .or_default()
+            .push(e);
+    }
+    let operators = by_operator
+        .iter()
+        .map(|(op, list)| operator_row(op, list))
+        .collect();
+
+    let plan_share = |task: &str, embodiment: &str| {
+        plan.and_then(|p| {
+            p.lines
+                .iter()
+                .find(|l| l.task_id == task && l.embodiment == embodiment)
+                .map(|l| l.max_share)
+        })
+    };
+    let mut groups = Vec::new();
+    let mut bias_flags = Vec::new();
+    let mut outliers = Vec::new();
+    for (&(task, embodiment), list) in &by_group {
+        let n = list.len() as u64;
+        let successes = list.iter().filter(|e| e.success).count() as u64;
+        let mut per_operator: BTreeMap<String, u64> = BTreeMap::new();
+        for e in list {
+            *per_operator.entry(e.operator_id.clone()).or_default() += 1;
+        }
+        let (top_operator, most) = top(&per_operator);
+        let top_share = share(most, n);
+        let threshold = plan_share(task, embodiment).unwrap_or(options.max_share);
+        let kind = if per_operator.len() == 1 {
+            Some(BiasKind::SingleOperator)
+        } else if top_share > threshold {
+            Some(BiasKind::ShareExceeded)
+        } else {
+            None
+        };
+        if let Some(kind) = kind {
+            bias_flags.push(BiasFlag {
+                task_id: task.to_owned(),
+                embodiment: embodiment.to_owned(),
+                kind,
+                operator_id: top_operator.clone(),
+                share: top_share,
+                threshold,
+                episodes: n,
+            });
+        }
+        for metric in Metric::ALL {
+            let valued: Vec<(&EpisodeMetrics, f64)> = list
+                .iter()
+                .filter_map(|e| Some((*e, metric.of(e)?)))
+                .collect();
+            if valued.len() < options.outlier_min_episodes.max(1) {
+                continue;
+            }
+            let values: Vec<f64> = valued.iter().map(|(_, v)| *v).collect();
+            let centre = median(&values).unwrap_or(0.0);
+            for ((e, value), z) in valued.iter().zip(robust_z_scores(&values)) {
+                if z.abs() > options.outlier_z {
+                    outliers.push(Outlier {
+                        episode_id: e.episode_id.clone(),
+                        operator_id: e.operator_id.clone(),
+                        task_id: task.to_owned(),
+                        embodiment: embodiment.to_owned(),
+                        metric,
+                        value: *value,
+                        median: centre,
+                        z,
+                    });
+                }
+            }
+        }
+        groups.push(GroupRow {
+            task_id: task.to_owned(),
+            embodiment: embodiment.to_owned(),
+            episodes: n,
+            successes,
+            success_rate: rate(successes, n),
+            success_interval: wilson_interval(successes, n),
+            per_operator,
+            top_operator,
+            top_share,
+        });
+    }
+    outliers.sort_by(|a, b| {
+        b.z.abs()
+            .total_cmp(&a.z.abs())
+            .then_with(|| a.episode_id.cmp(&b.episode_id))
+    });
+
+    let plan = plan.map(|p| plan_report(p, &by_group));
+    let validation = validation_summary(&episodes);
+    AuditReport {
+        dataset: dataset.to_owned(),
+        episodes: episodes.len() as u64,
+        steps: episodes.iter().map(|e| u64::from(e.length)).sum(),
+        options: options.clone(),
+        operators,
+        groups,
+        bias_flags,
+        outliers,
+        plan,
+        validation,
+        unreadable: Vec::new(),
+        episode_metrics: episodes,
+    }
+}
+
+fn plan_report(
+    plan: &AuditPlan,
+    by_group: &BTreeMap<(&str, &str), Vec<&EpisodeMetrics>>,
+) -> PlanReport {
+    let lines = plan
+        .lines
+        .iter()
+        .map(|line| {
+            let list = by_group
+                .get(&(line.task_id.as_str(), line.embodiment.as_str()))
+                .map_or(&[][..], Vec::as_slice);
+            let counted: Vec<&&EpisodeMetrics> = list
+                .iter()
+                .filter(|e| counts_for_plan(e, plan.count))
+                .collect();
+            let mut per_operator: BTreeMap<String, u64> = BTreeMap::new();
+            for e in &counted {
+                *per_operator.entry(e.operator_id.clone()).or_default() += 1;
+            }
+            let n = counted.len() as u64;
+            let operators = per_operator.len() as u64;
+            PlanProgress {
+                line: line.clone(),
+                counted: n,
+                successful: list
+                    .iter()
+                    .filter(|e| counts_for_plan(e, PlanCountMode::Successes))
+                    .count() as u64,
+                committed: list
+                    .iter()
+                    .filter(|e| counts_for_plan(e, PlanCountMode::Committed))
+                    .count() as u64,
+                operators,
+                top_share: share(top(&per_operator).1, n),
+                complete: n >= u64::from(line.target) && operators >= u64::from(line.min_operators),
+            }
+        })
+        .collect();
+    let unplanned = by_group
+        .keys()
+        .filter(|(task, embodiment)| {
+            !plan
+                .lines
+                .iter()
+                .any(|l| l.task_id == *task && l.embodiment == *embodiment)
+        })
+        .map(|(t, e)| ((*t).to_owned(), (*e).to_owned()))
+        .collect();
+    PlanReport {
+        count: plan.count,
+        lines,
+        unplanned,
+    }
+}
+
+fn validation_summary(episodes: &[EpisodeMetrics]) -> ValidationSummary {
+    let mut summary = ValidationSummary {
+        available: false,
+        passed: 0,
+        reasons: BTreeMap::new(),
+        quarantined: Vec::new(),
+    };
+    for e in episodes {
+        let Some(reasons) = &e.quarantine_reasons else {
+            continue;
+        };
+        summary.available = true;
+        if reasons.is_empty() {
+            summary.passed += 1;
+            continue;
+        }
+        for r in reasons {
+            *summary.reasons.entry(r.clone()).or_default() += 1;
+        }
+        summary.quarantined.push(QuarantinedEpisode {
+            episode_id: e.episode_id.clone(),
+            operator_id: e.operator_id.clone(),
+            reasons: reasons.clone(),
+        });
+    }
+    summary
+}
+
+/// Opens the dataset at `path`, measures every episode and audits them. `progress` is called
+/// with (episodes done, episodes in total) after each episode. An episode that cannot be read is
+/// listed in [`AuditReport::unreadable`] and left out of the numbers; only failing to open the
+/// dataset is an error.
+pub fn audit_dir(
+    path: &Path,
+    options: &AuditOptions,
+    plan: Option<&AuditPlan>,
+    mut progress: impl FnMut(u64, u64),
+) -> Result<AuditReport, DatasetError> {
+    let reader = DatasetReader::open(path)?;
+    let entries = reader.entries();
+    let total = entries.len() as u64;
+    let mut metrics = Vec::with_capacity(entries.len());
+    let mut unreadable = Vec::new();
+    for (done, entry) in entries.iter().enumerate() {
+        let id = &entry.meta.episode_id;
+        match reader.read_episode(id) {
+            Ok(record) => {
+                let mut m = EpisodeMetrics::from_record(&record);
+                m.quarantine_reasons = Some(entry.validation.reasons().to_vec());
+                metrics.push(m);
+            }
+            Err(e) => unreadable.push(UnreadableEpisode {
+                episode_id: id.clone(),
+                error: e.to_string(),
+            }),
+        }
+        progress(done as u64 + 1, total);
+    }
+    let mut report = audit(&path.display().to_string(), metrics, options, plan);
+    report.unreadable = unreadable;
+    Ok(report)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Text output.
+
+/// `0.123` with `decimals` digits, or `n/a`.
+fn num(v: Option<f64>, decimals: usize) -> String {
+    v.filter(|v| v.is_finite())
+        .map_or_else(|| "n/a".to_owned(), |v| format!("{v:.decimals$}"))
+}
+
+fn percent(v: f64) -> String {
+    format!("{:.0} %", v * 100.0)
+}
+
+/// `80 % [49–94]`, or `n/a`.
+pub(crate) fn rate_with_interval(rate: Option<f64>, interval: Option<Interval>) -> String {
+    match (rate, interval) {
+        (Some(r), Some(i)) => format!(
+            "{:.0} % [{:.0}–{:.0}]",
+            r * 100.0,
+            i.low * 100.0,
+            i.high * 100.0
+        ),
+        _ => "n/a".to_owned(),
+    }
+}
+
+/// Prints rows as an aligned table: numbers (cells that start with a digit, `-` or `n/a`)
+/// right-aligned, text left-aligned.
+fn table(f: &mut fmt::Formatter<'_>, headers: &[&str], rows: &[Vec<String>]) -> fmt::Result {
+    let widths: Vec<usize> = (0..headers.len())
+        .map(|c| {
+            rows.iter()
+                .filter_map(|r| r.get(c))
+                .map(|s| s.chars().count())
+                .chain([headers[c].chars().count()])
+                .max()
+                .unwrap_or(0)
+        })
+        .collect();
+    let numeric = |c: usize| {
+        rows.iter()
+            .filter_map(|r| r.get(c))
+            .all(|s| s == "n/a" || s.starts_with(|ch: char| ch.is_ascii_digit() || ch == '-'))
+            && !rows.is_empty()
+    };
+    let line = |f: &mut fmt::Formatter<'_>, cells: &[String]| -> fmt::Result {
+        let mut out = String::from("  ");
+        for (c, cell) in cells.iter().enumerate() {
+            let w = widths.get(c).copied().unwrap_or(0);
+            if c > 0 {
+                out.push_str("  ");
+            }
+            if numeric(c) {
+                out.push_str(&format!("{cell:>w$}"));
+            } else {
+                out.push_str(&format!("{cell:<w$}"));
+            }
+        }
+        writeln!(f, "{}", out.trim_end())
+    };
+    line(
+        f,
+        &headers.iter().map(|h| (*h).to_owned()).collect::<Vec<_>>(),
+    )?;
+    for r in rows {
+        line(f, r)?;
+    }
+    Ok(())
+}
+
+impl AuditReport {
+    pub(crate) fn operator_cells(o: &OperatorRow) -> Vec<String> {
+        let rate = match (o.achieved_rate_hz, o.nominal_rate_hz) {
+            (Some(a), Some(n)) => format!("{a:.1}/{n:.0}"),
+            _ => "n/a".to_owned(),
+        };
+        vec![
+            o.operator_id.clone(),
+            if o.proficiency.is_empty() {
+                "-".to_owned()
+            } else {
+                o.proficiency.clone()
+            },
+            o.episodes.to_string(),
+            rate_with_interval(o.success_rate, o.success_interval),
+            format!("{} ± {}", num(o.length_mean, 1), num(o.length_std, 1)),
+            num(o.action_magnitude, 3),
+            num(o.jerk, 4),
+            rate,
+            format!(
+                "{} / {}",
+                num(o.latency_p50_ms, 1),
+                num(o.latency_p99_ms, 1)
+            ),
+            o.embodiments.join(","),
+            o.tasks.join(","),
+        ]
+    }
+
+    pub(crate) const OPERATOR_HEADERS: [&'static str; 11] = [
+        "operator",
+        "proficiency",
+        "episodes",
+        "success [95 % CI]",
+        "length mean ± std",
+        "|a| norm",
+        "jerk norm",
+        "rate Hz (achieved/nominal)",
+        "latency p50/p99 ms",
+        "embodiments",
+        "tasks",
+    ];
+
+    pub(crate) fn group_cells(g: &GroupRow) -> Vec<String> {
+        vec![
+            g.task_id.clone(),
+            g.embodiment.clone(),
+            g.episodes.to_string(),
+            g.per_operator.len().to_string(),
+            rate_with_interval(g.success_rate, g.success_interval),
+            format!("{} ({})", percent(g.top_share), g.top_operator),
+        ]
+    }
+
+    pub(crate) const GROUP_HEADERS: [&'static str; 6] = [
+        "task",
+        "embodiment",
+        "episodes",
+        "operators",
+        "success [95 % CI]",
+        "largest share",
+    ];
+
+    pub(crate) fn bias_text(b: &BiasFlag) -> String {
+        match b.kind {
+            BiasKind::SingleOperator => format!(
+                "{} on {}: only {} contributed ({} episodes)",
+                b.task_id, b.embodiment, b.operator_id, b.episodes
+            ),
+            BiasKind::ShareExceeded => format!(
+                "{} on {}: {} has {} of {} episodes, above the {} share limit",
+                b.task_id,
+                b.embodiment,
+                b.operator_id,
+                percent(b.share),
+                b.episodes,
+                percent(b.threshold)
+            ),
+        }
+    }
+
+    pub(crate) fn outlier_cells(o: &Outlier) -> Vec<String> {
+        let decimals = if o.metric == Metric::Length { 0 } else { 4 };
+        vec![
+            o.episode_id.clone(),
+            o.operator_id.clone(),
+            format!("{}/{}", o.task_id, o.embodiment),
+            o.metric.name().to_owned(),
+            num(Some(o.value), decimals),
+            num(Some(o.median), decimals),
+            format!("{:.1}", o.z),
+        ]
+    }
+
+    pub(crate) const OUTLIER_HEADERS: [&'static str; 7] = [
+        "episode",
+        "operator",
+        "task/embodiment",
+        "metric",
+        "value",
+        "median",
+        "z",
+    ];
+
+    pub(crate) fn plan_cells(p: &PlanProgress) -> Vec<String> {
+        vec![
+            p.line.task_id.clone(),
+            p.line.embodiment.clone(),
+            format!("{}/{}", p.counted, p.line.target),
+            percent(share(p.counted, u64::from(p.line.target)).min(1.0)),
+            p.successful.to_string(),
+            p.committed.to_string(),
+            format!("{}/{}", p.operators, p.line.min_operators),
+            format!(
+                "{} (max {})",
+                percent(p.top_share),
+                percent(p.line.max_share)
+            ),
+            if p.complete { "complete" } else { "open" }.to_owned(),
+        ]
+    }
+
+    pub(crate) const PLAN_HEADERS: [&'static str; 9] = [
+        "task",
+        "embodiment",
+        "counted/target",
+        "done",
+        "successful",
+        "committed",
+        "operators/min",
+        "largest share",
+        "state",
+    ];
+
+    /// The one line that says what the validation section holds when there is no data.
+    pub const NO_VALIDATION: &'static str = "validation: all passed (no quarantine data)";
+}
+
+impl fmt::Display for AuditReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(f, "dataset   {}", self.dataset)?;
+        writeln!(
+            f,
+            "episodes  {} ({} steps) from {} operators on {} task × embodiment pairs",
+            self.episodes,
+            self.steps,
+            self.operators.len(),
+            self.groups.len()
+        )?;
+
+        writeln!(f, "\nOperators")?;
+        let rows: Vec<Vec<String>> = self.operators.iter().map(Self::operator_cells).collect();
+        table(f, &Self::OPERATOR_HEADERS, &rows)?;
+        writeln!(
+            f,
+            "  |a| and jerk are normalised by the action space's bounds (1 = at the bound; jerk \
+             per step²). Latency compares the operator's and the worker's clocks, which may \
+             belong to different machines: offsets between them show up as latency."
+        )?;
+
+        writeln!(f, "\nTask × embodiment")?;
+        let rows: Vec<Vec<String>> = self.groups.iter().map(Self::group_cells).collect();
+        table(f, &Self::GROUP_HEADERS, &rows)?;
+
+        writeln!(f, "\nStyle bias")?;
+        if self.bias_flags.is_empty() {
+            writeln!(
+                f,
+                "  none (no operator above {} of a task × embodiment, none collected alone)",
+                percent(self.options.max_share)
+            )?;
+        }
+        for b in &self.bias_flags {
+            writeln!(f, "  FLAG {}", Self::bias_text(b))?;
+        }
+
+        writeln!(
+            f,
+            "\nOutlier episodes (robust |z| > {} within a task × embodiment)",
+            self.options.outlier_z
+        )?;
+        if self.outliers.is_empty() {
+            writeln!(f, "  none")?;
+        } else {
+            let rows: Vec<Vec<String>> = self.outliers.iter().map(Self::outlier_cells).collect();
+            table(f, &Self::OUTLIER_HEADERS, &rows)?;
+        }
+
+        if let Some(plan) = &self.plan {
+            let mode = match plan.count {
+                PlanCountMode::Successes => "successful episodes",
+                PlanCountMode::Committed => "committed episodes",
+            };
+            writeln!(
+                f,
+                "\nPlan completion (counting {mode}; aborted never count)"
+            )?;
+            let rows: Vec<Vec<String>> = plan.lines.iter().map(Self::plan_cells).collect();
+            table(f, &Self::PLAN_HEADERS, &rows)?;
+            for (task, embodiment) in &plan.unplanned {
+                writeln!(f, "  not in the plan: {task} on {embodiment}")?;
+            }
+        }
+
+        writeln!(f)?;
+        if self.validation.available {
+            writeln!(
+                f,
+                "Validation: {} passed, {} quarantined",
+                self.validation.passed,
+                self.validation.quarantined.len()
+            )?;
+            for (reason, n) in &self.validation.reasons {
+                writeln!(f, "  {n:>6}  {reason}")?;
+            }
+            for q in &self.validation.quarantined {
+                writeln!(
+                    f,
+                    "  {} ({}): {}",
+                    q.episode_id,
+                    q.operator_id,
+                    q.reasons.join("; ")
+                )?;
+            }
+        } else {
+            writeln!(f, "{}", Self::NO_VALIDATION)?;
+        }
+        if !self.unreadable.is_empty() {
+            writeln!(f, "\nUnreadable episodes (left out of every figure above)")?;
+            for u in &self.unreadable {
+                writeln!(f, "  {}: {}", u.episode_id, u.error)?;
+            }
+        }
+        Ok(())
+    }
+}

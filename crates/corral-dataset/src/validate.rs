@@ -1,0 +1,733 @@
+//! The validation gate: quality checks of one episode, as pure functions over an
+//! [`EpisodeRecord`].
+//!
+//! The archiver runs the gate before every commit and stores a failing episode *quarantined*
+//! (kept, with its reasons; see `docs/dataset-format.md` §4), and `corral dataset validate` runs
+//! it again on any dataset. Each defect is one [`Finding`] with a [`Defect`] code and a reason a
+//! person can act on; a defect found on many steps is reported once, with the count and the
+//! first occurrence.
+//!
+//! What the gate checks, and what it does not:
+//!
+//! * **counts**: `length` against the steps; joint positions and velocities against
+//!   `joint_names`; the executed action against the action space where they share coordinates
+//!   (joint efforts, joint positions, gripper: one value per dimension), otherwise (end-effector
+//!   deltas, discrete choices, whose executed action is per actuator) a constant dimension; the
+//!   commanded action's kind and dimension against the space.
+//! * **non-finite numbers** (NaN, ±∞) in state, gripper, commanded and executed actions,
+//!   reward, object poses, sim time and the nominal rate. (±∞ bounds of the action space are
+//!   legitimate: an unbounded dimension.)
+//! * **bounds**: commanded and executed actions against the embodiment's own declared
+//!   `action_space` bounds; discrete choices `>= n`.
+//! * **too short**: fewer than [`GateConfig::min_steps`] steps. A successful classic-control
+//!   episode is never that short: the pendulum must hold upright for 20 steps, the cart-pole
+//!   succeeds by surviving 500.
+//! * **timestamps**: sim time and worker wall time strictly increasing; operator send and
+//!   worker receive times never decreasing.
+//! * **control rate**: achieved rate `(n − 1) / (wall[n−1] − wall[0])` below
+//!   [`GateConfig::min_rate_fraction`] of `control_rate_hz`. Not applicable to lockstep
+//!   episodes (the worker steps per action, not on its clock): reported in
+//!   [`GateReport::skipped`].
+//! * **cameras**: a camera present in some steps and absent in others (missing frames); a
+//!   camera whose frame bytes stay identical for more than [`GateConfig::frozen_max_identical`]
+//!   consecutive steps while some joint moved by more than [`GateConfig::frozen_min_motion`].
+//! * **tags**: missing language instruction; missing operator, embodiment, task, session or
+//!   worker tag.
+
+use std::collections::BTreeMap;
+use std::fmt;
+
+use corral_wire::record::{ActionKind, ActionSpace, EpisodeMeta, Step};
+use corral_wire::teleop_to_worker::ActionPayload;
+use corral_wire::worker_to_archiver::EpisodeRecord;
+use serde::{Deserialize, Serialize};
+
+/// Thresholds of the gate. Every field has a default; `[archiver.validation]` in the config
+/// file overrides them one by one.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GateConfig {
+    /// Fewest steps an episode may have, steps. Default 5.
+    pub min_steps: u32,
+    /// Lowest acceptable achieved control rate as a fraction of the nominal
+    /// `control_rate_hz`, in `(0, 1]`. Default 0.9.
+    pub min_rate_fraction: f64,
+    /// A camera may repeat the same frame bytes for at most this many consecutive steps while
+    /// the robot moves, steps. Default 25 (half a second at 50 Hz).
+    pub frozen_max_identical: u32,
+    /// Motion that makes a repeated frame suspicious: the largest range of any joint position
+    /// over the run of identical frames, rad or m. Default 0.1.
+    pub frozen_min_motion: f64,
+}
+
+impl Default for GateConfig {
+    fn default() -> Self {
+        GateConfig {
+            min_steps: 5,
+            min_rate_fraction: 0.9,
+            frozen_max_identical: 25,
+            frozen_min_motion: 0.1,
+        }
+    }
+}
+
+impl GateConfig {
+    /// Checks the thresholds; the error names the key.
+    pub fn check(&self) -> Result<(), String> {
+        if !(self.min_rate_fraction.is_finite()
+            && self.min_rate_fraction > 0.0
+            && self.min_rate_fraction <= 1.0)
+        {
+            return Err(format!(
+                "min_rate_fraction must be in (0, 1], not {}",
+                self.min_rate_fraction
+            ));
+        }
+        if !(self.frozen_min_motion.is_finite() && self.frozen_min_motion >= 0.0) {
+            return Err(format!(
+                "frozen_min_motion must be a finite number >= 0, not {}",
+                self.frozen_min_motion
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The kinds of defect the gate finds. The [`Defect::code`] is what `validation_reasons`
+/// starts with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Defect {
+    /// `length` differs from the number of steps.
+    LengthMismatch,
+    /// Joint positions or velocities do not match `joint_names`.
+    StateDimension,
+    /// An executed or commanded action has the wrong number of values.
+    ActionDimension,
+    /// A commanded action of another kind than the action space.
+    ActionKind,
+    /// The action space itself is malformed (bounds of unequal length, `low > high`, NaN).
+    BadActionSpace,
+    /// A NaN or infinity in a recorded number.
+    NonFinite,
+    /// An action outside the embodiment's declared bounds, or a discrete choice `>= n`.
+    ActionOutOfBounds,
+    /// Fewer steps than [`GateConfig::min_steps`].
+    TooShort,
+    /// Timestamps that go backwards (or stand still where they must increase).
+    NonMonotonicTime,
+    /// Achieved control rate below [`GateConfig::min_rate_fraction`] of nominal.
+    LowControlRate,
+    /// A camera repeating its frame while the robot moves.
+    FrozenCamera,
+    /// A camera present in some steps and absent in others.
+    MissingFrames,
+    /// No language instruction.
+    MissingInstruction,
+    /// An empty operator, embodiment, task, session or worker tag.
+    MissingTag,
+}
+
+impl Defect {
+    /// Stable snake_case name, e.g. `action_out_of_bounds`.
+    pub fn code(self) -> &'static str {
+        match self {
+            Defect::LengthMismatch => "length_mismatch",
+            Defect::StateDimension => "state_dimension",
+            Defect::ActionDimension => "action_dimension",
+            Defect::ActionKind => "action_kind",
+            Defect::BadActionSpace => "bad_action_space",
+            Defect::NonFinite => "non_finite",
+            Defect::ActionOutOfBounds => "action_out_of_bounds",
+            Defect::TooShort => "too_short",
+            Defect::NonMonotonicTime => "non_monotonic_time",
+            Defect::LowControlRate => "low_control_rate",
+            Defect::FrozenCamera => "frozen_camera",
+            Defect::MissingFrames => "missing_frames",
+            Defect::MissingInstruction => "missing_instruction",
+            Defect::MissingTag => "missing_tag",
+        }
+    }
+}
+
+impl fmt::Display for Defect {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.code())
+    }
+}
+
+/// One defect of an episode.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Finding {
+    /// What kind of defect.
+    pub defect: Defect,
+    /// What exactly: where, how often, the first offending value.
+    pub detail: String,
+}
+
+impl Finding {
+    /// `code: detail`, the form stored in `validation_reasons`.
+    pub fn reason(&self) -> String {
+        format!("{}: {}", self.defect.code(), self.detail)
+    }
+}
+
+impl fmt::Display for Finding {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}: {}", self.defect.code(), self.detail)
+    }
+}
+
+/// What the gate found in one episode.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct GateReport {
+    /// Every defect, at most one per [`Defect`], in the order of the enum.
+    pub findings: Vec<Finding>,
+    /// Checks that did not apply, with why (e.g. the control rate of a lockstep episode).
+    pub skipped: Vec<String>,
+    /// Achieved control rate from the worker wall clock, Hz; `None` when not measurable.
+    pub achieved_rate_hz: Option<f64>,
+}
+
+impl GateReport {
+    /// No defect found.
+    pub fn passed(&self) -> bool {
+        self.findings.is_empty()
+    }
+
+    /// Every finding as `code: detail`, the value of the `validation_reasons` tag.
+    pub fn reasons(&self) -> Vec<String> {
+        self.findings.iter().map(Finding::reason).collect()
+    }
+
+    /// The defects found, in order.
+    pub fn defects(&self) -> Vec<Defect> {
+        self.findings.iter().map(|f| f.defect).collect()
+    }
+}
+
+/// Collects occurrences per defect: the count and the first description.
+#[derive(Default)]
+struct Tally {
+    by_defect: BTreeMap<Defect, (u64, String)>,
+}
+
+impl Tally {
+    fn add(&mut self, defect: Defect, describe: impl FnOnce() -> String) {
+        let entry = self
+            .by_defect
+            .entry(defect)
+            .or_insert_with(|| (0, String::new()));
+        if entry.0 == 0 {
+            entry.1 = describe();
+        }
+        entry.0 += 1;
+    }
+
+    /// A finding reported as a whole, not per occurrence.
+    fn once(&mut self, defect: Defect, detail: String) {
+        self.by_defect.insert(defect, (1, detail));
+    }
+
+    fn into_findings(self) -> Vec<Finding> {
+        self.by_defect
+            .into_iter()
+            .map(|(defect, (count, first))| Finding {
+                defect,
+                detail: if count > 1 {
+                    format!("{count} occurrences; first: {first}")
+                } else {
+                    first
+                },
+            })
+            .collect()
+    }
+}
+
+/// Runs every check of the gate on `episode`.
+pub fn check_episode(episode: &EpisodeRecord, config: &GateConfig) -> GateReport {
+    let mut tally = Tally::default();
+    let mut skipped = Vec::new();
+    let meta = &episode.meta;
+    let steps = &episode.steps;
+
+    check_tags(meta, &mut tally);
+    if usize::try_from(meta.length).ok() != Some(steps.len()) {
+        tally.once(
+            Defect::LengthMismatch,
+            format!(
+                "meta.length is {} but the episode has {} steps",
+                meta.length,
+                steps.len()
+            ),
+        );
+    }
+    if steps.len() < config.min_steps as usize {
+        tally.once(
+            Defect::TooShort,
+            format!(
+                "{} steps, fewer than the minimum of {}",
+                steps.len(),
+                config.min_steps
+            ),
+        );
+    }
+    if !meta.control_rate_hz.is_finite() {
+        tally.add(Defect::NonFinite, || {
+            format!("meta.control_rate_hz is {}", meta.control_rate_hz)
+        });
+    }
+    let space_ok = check_space(&meta.action_space, &mut tally);
+    let mut executed_dim: Option<usize> = None;
+    for (i, step) in steps.iter().enumerate() {
+        check_step_numbers(i, step, meta, &mut tally);
+        check_commanded(i, step, &meta.action_space, space_ok, &mut tally);
+        check_executed(
+            i,
+            step,
+            &meta.action_space,
+            space_ok,
+            &mut executed_dim,
+            &mut tally,
+        );
+    }
+    check_times(steps, &mut tally);
+    let achieved_rate_hz = check_rate(episode, config, &mut tally, &mut skipped);
+    check_cameras(steps, config, &mut tally);
+    GateReport {
+        findings: tally.into_findings(),
+        skipped,
+        achieved_rate_hz,
+    }
+}
+
+fn check_tags(meta: &EpisodeMeta, tally: &mut Tally) {
+    if meta.instruction.trim().is_empty() {
+        tally.once(
+            Defect::MissingInstruction,
+            "the episode has no language instruction".into(),
+        );
+    }
+    let missing: Vec<&str> = [
+        ("operator_id", &meta.operator_id),
+        ("embodiment", &meta.embodiment),
+        ("task_id", &meta.task_id),
+        ("session_id", &meta.session_id),
+        ("worker_id", &meta.worker_id),
+    ]
+    .into_iter()
+    .filter(|(_, v)| v.trim().is_empty())
+    .map(|(k, _)| k)
+    .collect();
+    if !missing.is_empty() {
+        tally.once(
+            Defect::MissingTag,
+            format!("empty tag(s): {}", missing.join(", ")),
+        );
+    }
+}
+
+/// Whether the space's bounds can be checked against (equal lengths, `low <= high`, no NaN).
+fn check_space(space: &ActionSpace, tally: &mut Tally) -> bool {
+    if space.low.len() != space.high.len() {
+        tally.once(
+            Defect::BadActionSpace,
+            format!(
+                "action_space has {} lower and {} upper bounds",
+                space.low.len(),
+                space.high.len()
+            ),
+        );
+        return false;
+    }
+    for (d, (low, high)) in space.low.iter().zip(&space.high).enumerate() {
+        if low.is_nan() || high.is_nan() || low > high {
+            tally.once(
+                Defect::BadActionSpace,
+                format!("action_space dimension {d} has bounds [{low}, {high}]"),
+            );
+            return false;
+        }
+    }
+    true
+}
+
+fn non_finite(tally: &mut Tally, i: usize, field: &str, values: &[f64]) {
+    if let Some((d, v)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+        tally.add(Defect::NonFinite, || {
+            format!("steps[{i}].{field}[{d}] is {v}")
+        });
+    }
+}
+
+fn check_step_numbers(i: usize, step: &Step, meta: &EpisodeMeta, tally: &mut Tally) {
+    let state = &step.state;
+    let joints = meta.joint_names.len();
+    if state.joint_positions.len() != joints || state.joint_velocities.len() != joints {
+        tally.add(Defect::StateDimension, || {
+            format!(
+                "steps[{i}] has {} joint positions and {} velocities for {joints} joints",
+                state.joint_positions.len(),
+                state.joint_velocities.len()
+            )
+        });
+    }
+    non_finite(tally, i, "state.joint_positions", &state.joint_positions);
+    non_finite(tally, i, "state.joint_velocities", &state.joint_velocities);
+    if let Some(pose) = &state.ee_pose {
+        non_finite(tally, i, "state.ee_pose.position", &pose.position);
+        non_finite(tally, i, "state.ee_pose.orientation", &pose.orientation);
+    }
+    if let Some(g) = &step.gripper {
+        non_finite(tally, i, "gripper", &[g.width_m, g.force_n]);
+    }
+    if let Some(a) = &step.action_commanded {
+        non_finite(tally, i, "action_commanded", &a.values());
+    }
+    non_finite(tally, i, "action_executed", &step.action_executed);
+    non_finite(tally, i, "reward", &[step.reward]);
+    non_finite(tally, i, "times.sim_time_s", &[step.times.sim_time_s]);
+    for (o, object) in step.objects.iter().enumerate() {
+        let mut values = object.pose.position.to_vec();
+        values.extend_from_slice(&object.pose.orientation);
+        if values.iter().any(|v| !v.is_finite()) {
+            tally.add(Defect::NonFinite, || {
+                format!(
+                    "steps[{i}].objects[{o}] ({}) has a non-finite pose",
+                    object.name
+                )
+            });
+        }
+    }
+}
+
+/// The first finite value outside `[low, high]` (non-finite values are the NaN/Inf check's).
+fn out_of_bounds(values: &[f64], space: &ActionSpace) -> Option<(usize, f64, f64, f64)> {
+    values
+        .iter()
+        .zip(space.low.iter().zip(&space.high))
+        .enumerate()
+        .find(|(_, (v, (low, high)))| v.is_finite() && (*v < *low || *v > *high))
+        .map(|(d, (v, (low, high)))| (d, *v, *low, *high))
+}
+
+fn kind_name(kind: ActionKind) -> String {
+    match kind {
+        ActionKind::JointEfforts => "joint_efforts".into(),
+        ActionKind::JointPositions => "joint_positions".into(),
+        ActionKind::EndEffectorDelta => "end_effector_delta".into(),
+        ActionKind::Gripper => "gripper".into(),
+        ActionKind::Discrete { n } => format!("discrete (n = {n})"),
+    }
+}
+
+fn check_commanded(i: usize, step: &Step, space: &ActionSpace, space_ok: bool, tally: &mut Tally) {
+    let Some(action) = &step.action_commanded else {
+        return;
+    };
+    let got = action.kind();
+    let same_kind = match space.kind {
+        ActionKind::Discrete { .. } => matches!(got, ActionKind::Discrete { .. }),
+        kind => kind == got,
+    };
+    if !same_kind {
+        tally.add(Defect::ActionKind, || {
+            format!(
+                "steps[{i}].action_commanded is {} but the action space is {}",
+                kind_name(got),
+                kind_name(space.kind)
+            )
+        });
+        return;
+    }
+    if let (ActionKind::Discrete { n }, ActionPayload::Discrete(value)) = (space.kind, action) {
+        if *value >= n {
+            tally.add(Defect::ActionOutOfBounds, || {
+                format!("steps[{i}].action_commanded is choice {value} of {n}")
+            });
+        }
+        return;
+    }
+    if !space_ok {
+        return;
+    }
+    let values = action.values();
+    if values.len() != space.low.len() {
+        tally.add(Defect::ActionDimension, || {
+            format!(
+                "steps[{i}].action_commanded has {} values, the action space {}",
+                values.len(),
+                space.low.len()
+            )
+        });
+        return;
+    }
+    if let Some((d, v, low, high)) = out_of_bounds(&values, space) {
+        tally.add(Defect::ActionOutOfBounds, || {
+            format!("steps[{i}].action_commanded[{d}] = {v} is outside [{low}, {high}]")
+        });
+    }
+}
+
+/// Whether the executed action is in the space's own coordinates (one value per dimension).
+fn executed_in_space_coordinates(kind: ActionKind) -> bool {
+    matches!(
+        kind,
+        ActionKind::JointEfforts | ActionKind::JointPositions | ActionKind::Gripper
+    )
+}
+
+fn check_executed(
+    i: usize,
+    step: &Step,
+    space: &ActionSpace,
+    space_ok: bool,
+    executed_dim: &mut Option<usize>,
+    tally: &mut Tally,
+) {
+    let values = &step.action_executed;
+    if executed_in_space_coordinates(space.kind) {
+        if !space_ok {
+            return;
+        }
+        if values.len() != space.low.len() {
+            tally.add(Defect::ActionDimension, || {
+                format!(
+                    "steps[{i}].action_executed has {} values, the action space {}",
+                    values.len(),
+                    space.low.len()
+                )
+            });
+            return;
+        }
+        if let Some((d, v, low, high)) = out_of_bounds(values, space) {
+            tally.add(Defect::ActionOutOfBounds, || {
+                format!("steps[{i}].action_executed[{d}] = {v} is outside [{low}, {high}]")
+            });
+        }
+    } else {
+        // Per actuator after IK or the discrete mapping: no bounds in the space, but the
+        // dimension must not change within the episode.
+        match *executed_dim {
+            None => *executed_dim = Some(values.len()),
+            Some(dim) if dim != values.len() => tally.add(Defect::ActionDimension, || {
+                format!(
+                    "steps[{i}].action_executed has {} values, earlier steps {dim}",
+                    values.len()
+                )
+            }),
+            Some(_) => {}
+        }
+    }
+}
+
+fn check_times(steps: &[Step], tally: &mut Tally) {
+    let mut sent: Option<u64> = None;
+    let mut received: Option<u64> = None;
+    for (i, pair) in steps.windows(2).enumerate() {
+        let (a, b) = (&pair[0].times, &pair[1].times);
+        let j = i + 1;
+        // NaN sim times are the non-finite check's.
+        if a.sim_time_s.is_finite() && b.sim_time_s.is_finite() && b.sim_time_s <= a.sim_time_s {
+            tally.add(Defect::NonMonotonicTime, || {
+                format!(
+                    "steps[{j}].times.sim_time_s {} does not increase from {}",
+                    b.sim_time_s, a.sim_time_s
+                )
+            });
+        }
+        if b.worker_wall_ns <= a.worker_wall_ns {
+            tally.add(Defect::NonMonotonicTime, || {
+                format!(
+                    "steps[{j}].times.worker_wall_ns {} does not increase from {}",
+                    b.worker_wall_ns, a.worker_wall_ns
+                )
+            });
+        }
+    }
+    for (i, step) in steps.iter().enumerate() {
+        for (field, value, last) in [
+            ("operator_sent_ns", step.times.operator_sent_ns, &mut sent),
+            (
+                "worker_received_ns",
+                step.times.worker_received_ns,
+                &mut received,
+            ),
+        ] {
+            let Some(value) = value else { continue };
+            if let Some(prev) = *last
+                && value < prev
+            {
+                tally.add(Defect::NonMonotonicTime, || {
+                    format!("steps[{i}].times.{field} {value} is before the previous {prev}")
+                });
+            }
+            *last = Some(value);
+        }
+    }
+}
+
+/// Achieved rate over the whole episode, Hz.
+fn achieved_rate(steps: &[Step]) -> Option<f64> {
+    let (first, last) = (steps.first()?, steps.last()?);
+    let span_ns = last
+        .times
+        .worker_wall_ns
+        .checked_sub(first.times.worker_wall_ns)?;
+    if steps.len() < 2 || span_ns == 0 {
+        return None;
+    }
+    // Step counts and nanosecond spans are far below 2^53 in practice; rounding is harmless.
+    #[allow(clippy::cast_precision_loss)]
+    Some((steps.len() - 1) as f64 * 1e9 / span_ns as f64)
+}
+
+fn check_rate(
+    episode: &EpisodeRecord,
+    config: &GateConfig,
+    tally: &mut Tally,
+    skipped: &mut Vec<String>,
+) -> Option<f64> {
+    let meta = &episode.meta;
+    let rate = achieved_rate(&episode.steps);
+    if meta.lockstep {
+        skipped.push(
+            "control rate: not applicable, the episode ran in lockstep (one step per action)"
+                .into(),
+        );
+        return rate;
+    }
+    if !(meta.control_rate_hz.is_finite() && meta.control_rate_hz > 0.0) {
+        skipped.push(format!(
+            "control rate: the nominal rate {} Hz is not a positive number",
+            meta.control_rate_hz
+        ));
+        return rate;
+    }
+    let Some(achieved) = rate else {
+        skipped.push("control rate: fewer than two steps with increasing wall times".into());
+        return None;
+    };
+    let floor = config.min_rate_fraction * meta.control_rate_hz;
+    if achieved < floor {
+        tally.once(
+            Defect::LowControlRate,
+            format!(
+                "achieved {achieved:.2} Hz, below {:.0} % of the nominal {} Hz ({floor:.2} Hz)",
+                config.min_rate_fraction * 100.0,
+                meta.control_rate_hz
+            ),
+        );
+    }
+    rate
+}
+
+/// Run of identical frames of one camera.
+struct Run<'a> {
+    data: &'a [u8],
+    start: usize,
+    len: u32,
+    /// Per joint, (min, max) of its position over the run.
+    range: Vec<(f64, f64)>,
+}
+
+impl Run<'_> {
+    fn motion(&self) -> f64 {
+        self.range
+            .iter()
+            .map(|(lo, hi)| hi - lo)
+            .filter(|m| m.is_finite())
+            .fold(0.0, f64::max)
+    }
+}
+
+fn check_cameras(steps: &[Step], config: &GateConfig, tally: &mut Tally) {
+    let mut present: BTreeMap<&str, usize> = BTreeMap::new();
+    for step in steps {
+        let mut seen: Vec<&str> = step.images.iter().map(|im| im.camera.as_str()).collect();
+        seen.sort_unstable();
+        seen.dedup();
+        for camera in seen {
+            *present.entry(camera).or_default() += 1;
+        }
+    }
+    for (camera, count) in &present {
+        if *count != steps.len() {
+            tally.add(Defect::MissingFrames, || {
+                format!(
+                    "camera {camera:?} has frames in {count} of {} steps",
+                    steps.len()
+                )
+            });
+        }
+    }
+    for camera in present.keys() {
+        let mut run: Option<Run<'_>> = None;
+        let mut flagged = false;
+        for (i, step) in steps.iter().enumerate() {
+            let frame = step.images.iter().find(|im| im.camera == *camera);
+            let Some(frame) = frame else {
+                run = None;
+                continue;
+            };
+            let positions = &step.state.joint_positions;
+            match run.as_mut() {
+                Some(r) if r.data == frame.data.as_slice() && r.range.len() == positions.len() => {
+                    r.len += 1;
+                    for (range, p) in r.range.iter_mut().zip(positions) {
+                        range.0 = range.0.min(*p);
+                        range.1 = range.1.max(*p);
+                    }
+                }
+                _ => {
+                    run = Some(Run {
+                        data: frame.data.as_slice(),
+                        start: i,
+                        len: 1,
+                        range: positions.iter().map(|p| (*p, *p)).collect(),
+                    });
+                }
+            }
+            if let Some(r) = &run
+                && !flagged
+                && r.len > config.frozen_max_identical
+                && r.motion() > config.frozen_min_motion
+            {
+                flagged = true;
+                let (start, len, motion) = (r.start, r.len, r.motion());
+                tally.add(Defect::FrozenCamera, || {
+                    format!(
+                        "camera {camera:?} repeats the same frame for {len} steps from \
+                         steps[{start}] while a joint moved {motion:.3} (rad or m)"
+                    )
+                });
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn config_defaults_are_valid_and_bad_values_are_named() {
+        assert!(GateConfig::default().check().is_ok());
+        let bad = GateConfig {
+            min_rate_fraction: 1.5,
+            ..GateConfig::default()
+        };
+        assert!(bad.check().unwrap_err().contains("min_rate_fraction"));
+    }
+
+    #[test]
+    fn a_defect_on_many_steps_is_one_finding_with_a_count() {
+        let mut t = Tally::default();
+        t.add(Defect::NonFinite, || "first".into());
+        t.add(Defect::NonFinite, || "second".into());
+        let f = t.into_findings();
+        assert_eq!(f.len(), 1);
+        assert_eq!(f[0].detail, "2 occurrences; first: first");
+        assert_eq!(f[0].reason(), "non_finite: 2 occurrences; first: first");
+    }
+}
