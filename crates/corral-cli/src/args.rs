@@ -189,6 +189,9 @@ pub enum DatasetCommand {
     Info {
         /// Dataset directory or one shard file.
         path: PathBuf,
+        /// Print the summary as JSON.
+        #[arg(long)]
+        json: bool,
     },
     /// Re-run the validation gate on every episode and print the findings; exits non-zero if
     /// any episode fails.

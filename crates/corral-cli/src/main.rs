@@ -126,11 +126,18 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
             println!("{}", up::bot_line(&report));
             Ok(())
         }
-        Command::Dataset(DatasetCommand::Info { path }) => {
+        Command::Dataset(DatasetCommand::Info { path, json }) => {
             let reader = corral_dataset::DatasetReader::open(&path)
                 .with_context(|| format!("while opening {}", path.display()))?;
             let info = reader.info().context("while reading the dataset")?;
-            println!("{info}");
+            if json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&info).context("while writing the summary")?
+                );
+            } else {
+                println!("{info}");
+            }
             Ok(())
         }
         Command::Dataset(DatasetCommand::Validate(args)) => dataset_cmd::validate(args, &file),

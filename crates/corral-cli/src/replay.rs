@@ -33,8 +33,12 @@ use serde::Serialize;
 /// Arguments of `corral replay`.
 #[derive(Debug, clap::Args)]
 pub struct ReplayArgs {
-    /// The episode to replay.
-    pub episode_id: String,
+    /// The episode to replay (or `--all`).
+    #[arg(required_unless_present = "all", conflicts_with = "all")]
+    pub episode_id: Option<String>,
+    /// Replay every episode of the dataset, one line (or JSON object) each.
+    #[arg(long)]
+    pub all: bool,
     /// Dataset directory.
     #[arg(long)]
     pub dataset: PathBuf,
@@ -89,25 +93,45 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
     }
     let reader = corral_dataset::DatasetReader::open(&args.dataset)
         .with_context(|| format!("while opening {}", args.dataset.display()))?;
-    let record = reader
-        .read_episode(&args.episode_id)
-        .with_context(|| format!("while reading episode {}", args.episode_id))?;
-    let report = replay(&record, args.tolerance)?;
-    if args.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&report).context("while writing the report")?
-        );
-    } else {
-        println!("{}", describe(&report));
+    let ids: Vec<String> = match &args.episode_id {
+        Some(id) => vec![id.clone()],
+        None => reader
+            .episodes()
+            .iter()
+            .map(|m| m.episode_id.clone())
+            .collect(),
+    };
+    let mut diverged = Vec::new();
+    for id in &ids {
+        let record = reader
+            .read_episode(id)
+            .with_context(|| format!("while reading episode {id}"))?;
+        let report = replay(&record, args.tolerance)?;
+        if args.json {
+            let json = if args.all {
+                serde_json::to_string(&report)
+            } else {
+                serde_json::to_string_pretty(&report)
+            };
+            println!("{}", json.context("while writing the report")?);
+        } else {
+            println!("{}", describe(&report));
+        }
+        if !report.ok {
+            diverged.push(format!("{id} by {}", report.max_divergence));
+        }
     }
-    if !report.ok {
+    if !diverged.is_empty() {
         bail!(
-            "episode {} diverges by {} (tolerance {})",
-            report.episode_id,
-            report.max_divergence,
-            report.tolerance
+            "{} of {} episodes diverge beyond tolerance {}: {}",
+            diverged.len(),
+            ids.len(),
+            args.tolerance,
+            diverged.join(", ")
         );
+    }
+    if args.all && !args.json {
+        println!("replayed {} episodes: all within tolerance", ids.len());
     }
     Ok(())
 }

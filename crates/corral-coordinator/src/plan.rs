@@ -470,6 +470,9 @@ mod tests {
         assert!(!plan.rows.is_empty());
         assert_eq!(plan.count, PlanCount::Successes);
         plan.check_operators(5).unwrap();
+        // Every line runs on the simulator as written: task, robot, rate and options.
+        plan.check_simulator().unwrap();
+        assert!(plan.rows.iter().any(|r| r.options.cameras.depth));
         let p = Plan::from_toml(ROW, "t").unwrap();
         let r = &p.rows[0];
         assert_eq!(

@@ -9,7 +9,7 @@ use corral_wire::record::EpisodeMeta;
 use crate::writer::Validation;
 
 /// Summary counts of a dataset, from its episode metadata records (no message is decoded).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct DatasetInfo {
     /// Dataset directory or shard file.
     pub path: PathBuf,
@@ -39,7 +39,7 @@ pub struct DatasetInfo {
 }
 
 /// One shard file.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
 pub struct ShardInfo {
     /// File.
     pub path: PathBuf,

@@ -64,7 +64,7 @@ pub(crate) struct SessionContext {
     pub bus: Bus,
     pub worker_id: String,
     pub open: OpenSession,
-    pub upload: mpsc::Sender<EpisodeRecord>,
+    pub upload: mpsc::Sender<crate::uploader::Handoff>,
     pub stats: std::sync::Arc<crate::uploader::UploadStats>,
     pub cancel: CancellationToken,
 }
@@ -227,13 +227,29 @@ pub(crate) async fn run(prepared: Prepared) -> Result<(), WorkerError> {
         match end {
             EpisodeEnd::Finished(record) => {
                 index += 1;
-                // Waits if the upload queue is full: backpressure, never loss.
-                if ctx.upload.send(*record).await.is_err() {
+                let ended = SessionEventKind::EpisodeEnded {
+                    episode_id: record.meta.episode_id.clone(),
+                    outcome: record.meta.outcome,
+                    steps: record.meta.length,
+                };
+                let (spooled_tx, spooled_rx) = tokio::sync::oneshot::channel();
+                let handoff = crate::uploader::Handoff {
+                    record: *record,
+                    spooled: spooled_tx,
+                };
+                // Waits if the spool is full: backpressure, never loss.
+                if ctx.upload.send(handoff).await.is_err() {
                     break "worker shutting down".to_string();
+                }
+                // The operator hears that the episode ended only once it is durable in the
+                // spool, so an announced episode survives the worker dying right after.
+                if spooled_rx.await.is_err() {
+                    tracing::error!(session = %sid, "the episode was not spooled");
                 }
                 ctx.stats
                     .queued
                     .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                event(&ch.events, &sid, ended).await;
             }
             EpisodeEnd::Aborted { reason, steps } => {
                 tracing::info!(session = %sid, reason = %reason, steps, "episode aborted, not recorded");
@@ -627,16 +643,7 @@ async fn run_episode(
                 env_config: config_json.clone(),
                 lockstep: a.lockstep,
             };
-            event(
-                &ch.events,
-                sid,
-                SessionEventKind::EpisodeEnded {
-                    episode_id,
-                    outcome,
-                    steps: length,
-                },
-            )
-            .await;
+            // `EpisodeEnded` is announced by the caller once the episode is in the spool.
             return Ok((
                 EpisodeEnd::Finished(Box::new(EpisodeRecord { meta, steps })),
                 end_session,

@@ -175,9 +175,16 @@ impl Room {
     }
 }
 
+/// A finished episode handed from its session to the spooler; `spooled` fires once the episode
+/// is durable in the spool (or, if the spool cannot be written, queued from memory).
+pub(crate) struct Handoff {
+    pub(crate) record: EpisodeRecord,
+    pub(crate) spooled: tokio::sync::oneshot::Sender<()>,
+}
+
 pub(crate) async fn run(
     bus: Bus,
-    handoff: mpsc::Receiver<EpisodeRecord>,
+    handoff: mpsc::Receiver<Handoff>,
     commit_timeout: Duration,
     stats: Arc<UploadStats>,
     open: OpenSpool,
@@ -237,7 +244,7 @@ fn room_capacity(config: &SpoolConfig) -> usize {
 
 /// Takes finished episodes from the sessions, waits for room, spools them, queues them.
 async fn spool_episodes(
-    mut handoff: mpsc::Receiver<EpisodeRecord>,
+    mut handoff: mpsc::Receiver<Handoff>,
     spool: Arc<Spool>,
     room: Room,
     ready: mpsc::Sender<Entry>,
@@ -248,7 +255,7 @@ async fn spool_episodes(
         let Ok(episode_permit) = room.episodes.clone().acquire_owned().await else {
             return;
         };
-        let Some(record) = handoff.recv().await else {
+        let Some(Handoff { record, spooled }) = handoff.recv().await else {
             return;
         };
         let meta = record.meta.clone();
@@ -300,6 +307,8 @@ async fn spool_episodes(
                 continue;
             }
         };
+        // The session may have gone (shutdown); the episode is spooled either way.
+        let _ = spooled.send(());
         if ready.send(entry).await.is_err() {
             return;
         }
@@ -507,28 +516,50 @@ mod tests {
             Room::new(&config),
             ready_tx,
         ));
+        let handoff = |id: &str| {
+            let (spooled, ack) = tokio::sync::oneshot::channel();
+            (
+                Handoff {
+                    record: record(id),
+                    spooled,
+                },
+                ack,
+            )
+        };
+        let mut acks = Vec::new();
         for i in 0..3 {
-            handoff_tx
-                .send(record(&format!("s1-e{i:03}")))
-                .await
-                .unwrap();
+            let (h, ack) = handoff(&format!("s1-e{i:03}"));
+            handoff_tx.send(h).await.unwrap();
+            acks.push(ack);
         }
         let first = next(&mut ready, 2000).await.unwrap();
         let second = next(&mut ready, 2000).await.unwrap();
         assert_eq!(first.meta.episode_id, "s1-e000");
         assert_eq!(second.meta.episode_id, "s1-e001");
         assert!(first.path.as_ref().unwrap().exists());
-        // The third waits: the spool is full.
+        // The session hears "spooled" for the first two (their files exist) …
+        let mut acks = acks.into_iter();
+        acks.next().unwrap().await.unwrap();
+        acks.next().unwrap().await.unwrap();
+        // … but not for the third, which waits: the spool is full.
+        let mut third_ack = acks.next().unwrap();
+        assert!(
+            tokio::time::timeout(Duration::from_millis(300), &mut third_ack)
+                .await
+                .is_err()
+        );
         assert!(next(&mut ready, 300).await.is_none());
         assert_eq!(spool.pending().unwrap(), 2);
         // A fourth cannot even be handed over: the session would wait here.
-        let blocked = handoff_tx.try_send(record("s1-e003"));
+        let blocked = handoff_tx.try_send(handoff("s1-e003").0);
         assert!(blocked.is_err());
         // Delivering one frees its room.
         spool.remove(first.path.as_ref().unwrap()).unwrap();
         drop(first);
         let third = next(&mut ready, 2000).await.unwrap();
         assert_eq!(third.meta.episode_id, "s1-e002");
+        third_ack.await.unwrap();
+        assert!(third.path.as_ref().unwrap().exists());
         assert_eq!(spool.pending().unwrap(), 2);
         drop((second, third, handoff_tx));
         spooler.await.unwrap();
