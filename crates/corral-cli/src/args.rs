@@ -14,6 +14,11 @@ pub struct Cli {
     /// More logging (-v: info for every crate, -vv: debug). RUST_LOG overrides.
     #[arg(short, long, global = true, action = clap::ArgAction::Count)]
     pub verbose: u8,
+    /// A directory of extra robots (`<name>.urdf` + `<name>.toml` declarations, as in
+    /// config/robots/), loaded at start: workers simulate them, the archiver stores their URDFs,
+    /// replay rebuilds them. Built-in robots keep their names.
+    #[arg(long, global = true, env = "CORRAL_ROBOTS")]
+    pub robots: Option<PathBuf>,
     #[command(subcommand)]
     pub command: Command,
 }

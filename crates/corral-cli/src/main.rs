@@ -72,6 +72,14 @@ fn init_logging(verbose: u8, quiet: bool) {
 
 async fn dispatch(cli: Cli) -> anyhow::Result<()> {
     let file = config::FileConfig::load(cli.config.as_deref())?;
+    if let Some(dir) = &cli.robots {
+        let robots = corral_sim::embodiment::load_dir(dir)
+            .with_context(|| format!("while loading the robots in {}", dir.display()))?;
+        if robots.is_empty() {
+            anyhow::bail!("{} holds no robot declaration (<name>.toml)", dir.display());
+        }
+        corral_sim::embodiment::register(robots);
+    }
     match cli.command {
         Command::Up(args) => up::run(args).await,
         Command::Router(args) => {

@@ -233,10 +233,11 @@ pub async fn run(args: UpArgs) -> anyhow::Result<()> {
                 Err(e) => failures.push(format!("operator task: {e}")),
             }
         }
-        // Every recorded episode reaches the coordinator's count once the archiver has it.
+        // Every recorded episode gets the coordinator's verdict once the archiver has it:
+        // counted, or not counted (quarantined by the validation gate, refused).
         let recorded: u32 = reports.iter().map(|r| r.episodes.len() as u32).sum();
         let _ = progress_rx
-            .wait_for(|p| p.total_committed() >= recorded)
+            .wait_for(|p| p.total_committed() + p.not_counted >= recorded)
             .await;
     };
     let timed_out = tokio::time::timeout(deadline, collect).await.is_err();
@@ -306,6 +307,12 @@ fn print_progress(p: &Progress) {
         let target = p.targets.get(task).copied().unwrap_or(0);
         let ok = p.successes.get(task).copied().unwrap_or(0);
         println!("  plan {task}: {n}/{target} committed, {ok} successful");
+    }
+    if p.not_counted > 0 {
+        println!(
+            "  not counted: {} episode(s) quarantined or refused (see `corral dataset info`)",
+            p.not_counted
+        );
     }
 }
 

@@ -40,6 +40,9 @@ pub struct Progress {
     pub workers: u32,
     /// Whether every plan line is met (target and distinct operators).
     pub plan_complete: bool,
+    /// Episodes reported but not counted: quarantined or refused by the archiver, reported as
+    /// aborted, or for no plan line.
+    pub not_counted: u32,
 }
 
 impl Progress {
@@ -869,6 +872,11 @@ impl State {
         p.sessions_opened = self.sessions_opened;
         p.workers = self.workers.len() as u32;
         p.plan_complete = self.plan_complete();
+        p.not_counted = self
+            .episodes
+            .values()
+            .filter(|v| **v == EpisodeVerdict::Rejected)
+            .count() as u32;
         p
     }
 
@@ -1155,6 +1163,9 @@ mod tests {
         s.episode_report(&report(&a, 1, true, Aborted), T0).unwrap();
         s.episode_report(&report(&a, 2, false, Success), T0)
             .unwrap();
+        // Reported as aborted, or not committed (quarantined, refused): not counted, and
+        // visible as such.
+        assert_eq!(s.progress().not_counted, 2);
         s.episode_report(&report(&a, 3, true, Truncated), T0)
             .unwrap();
         // A refused commit retried and then committed counts, once.
@@ -1169,6 +1180,7 @@ mod tests {
         let p = s.progress();
         assert_eq!(p.committed["p"], 3);
         assert_eq!(p.successes["p"], 2);
+        assert_eq!(p.not_counted, 1, "the retried episode counts now");
         assert_eq!(p.per_operator["o0"], 3, "identity from the session");
         assert!(!p.per_operator.contains_key("claimed-by-worker"));
     }

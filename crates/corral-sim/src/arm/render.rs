@@ -20,6 +20,10 @@ const BACKGROUND: [u8; 3] = [200, 205, 215];
 const LINK_COLOR: [u8; 3] = [215, 215, 220];
 /// Fingers, RGB.
 const FINGER_COLOR: [u8; 3] = [60, 60, 65];
+/// The darker tiles of the table top's checker pattern, RGB (the table itself is lighter).
+const TILE_COLOR: [u8; 3] = [128, 102, 76];
+/// Side of one tile, metres.
+const TILE_M: f32 = 0.1;
 /// Clipping range, metres.
 const NEAR_M: f32 = 0.01;
 const FAR_M: f32 = 10.0;
@@ -29,6 +33,8 @@ const FAR_M: f32 = 10.0;
 enum Source {
     Collider(ColliderHandle),
     Body(RigidBodyHandle, Pose),
+    /// Never moves (drawn where it was put).
+    Fixed,
 }
 
 /// Rasterizer, encoder and the meshes of the current episode (rebuilt after each reset).
@@ -69,6 +75,13 @@ impl Renderer {
             scene.push(Arc::new(mesh), Pose::IDENTITY, object.color);
             sources.push(Source::Body(object.body, object.shape_pose));
         }
+        // A plain table top looks the same wherever a camera moves over it, so a wrist camera
+        // would record identical frames while the arm moves (and the validation gate rightly
+        // calls that a frozen camera). Real workspaces have texture; this one has a checker.
+        if let Ok(tiles) = table_tiles() {
+            scene.push(Arc::new(tiles), Pose::IDENTITY, TILE_COLOR);
+            sources.push(Source::Fixed);
+        }
         self.scene = Some(scene);
         self.sources = sources;
         self.epoch = Some(env.epoch);
@@ -94,6 +107,7 @@ impl Renderer {
             let pose = match *source {
                 Source::Collider(c) => env.world.colliders.get(c).map(|c| *c.position()),
                 Source::Body(b, local) => env.world.bodies.get(b).map(|b| *b.position() * local),
+                Source::Fixed => None,
             };
             if let Some(pose) = pose {
                 object.pose = pose;
@@ -151,4 +165,42 @@ fn camera_model(env: &ArmEnv, name: &str) -> Result<CameraModel, SimError> {
         .with_resolution(options.width, options.height)
         .with_fov_y(decl.fov_y_deg.to_radians() as f32)
         .with_clip_range(NEAR_M, FAR_M))
+}
+
+/// Every other tile of a checker over the table top (x ∈ [-0.1, 0.9] m, y ∈ [-0.55, 0.55] m; see
+/// the scene layout), as upward-facing quads 0.5 mm above the top: one mesh, a few hundred
+/// triangles.
+fn table_tiles() -> Result<Mesh, SimError> {
+    const LIFT: f32 = 0.0005;
+    let (x0, x1, y0, y1) = (-0.1f32, 0.9f32, -0.55f32, 0.55f32);
+    let mut positions = Vec::new();
+    let mut indices = Vec::new();
+    let nx = ((x1 - x0) / TILE_M).round() as i32;
+    let ny = ((y1 - y0) / TILE_M).ceil() as i32;
+    for i in 0..nx {
+        for j in 0..ny {
+            if (i + j) % 2 != 0 {
+                continue;
+            }
+            let (ax, bx) = (
+                x0 + i as f32 * TILE_M,
+                (x0 + (i + 1) as f32 * TILE_M).min(x1),
+            );
+            let (ay, by) = (
+                y0 + j as f32 * TILE_M,
+                (y0 + (j + 1) as f32 * TILE_M).min(y1),
+            );
+            let base = positions.len() as u32;
+            positions.extend([
+                Vector::new(ax, ay, LIFT),
+                Vector::new(bx, ay, LIFT),
+                Vector::new(bx, by, LIFT),
+                Vector::new(ax, by, LIFT),
+            ]);
+            // Counter-clockwise seen from above: the faces point up (+z).
+            indices.push([base, base + 1, base + 2]);
+            indices.push([base, base + 2, base + 3]);
+        }
+    }
+    Mesh::with_flat_normals(positions, indices)
 }

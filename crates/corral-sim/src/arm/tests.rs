@@ -564,3 +564,40 @@ fn arm_step_and_frame_cost() {
         observe / count
     );
 }
+
+/// While an arm moves, its wrist camera's frames change: the table top is textured, so the
+/// dataset's validation gate (which flags a camera repeating one frame for more than 25 steps
+/// while a joint moves) has no reason to call a moving wrist camera frozen.
+#[test]
+fn wrist_frames_change_while_the_arm_moves() {
+    for (task, embodiment) in [("reach", "planar2"), ("reach", "ur5"), ("lift", "franka")] {
+        let c = config(task, embodiment, true);
+        let mut env = crate::build_env(&c).unwrap();
+        let mut expert = crate::expert_for(&c).unwrap();
+        expert.reset();
+        let mut obs = env.reset(3);
+        let mut last: Option<Vec<u8>> = None;
+        let (mut run, mut longest, mut steps) = (0u32, 0u32, 0u32);
+        loop {
+            let frame = env.render("wrist").unwrap().data;
+            if last.as_ref() == Some(&frame) {
+                run += 1;
+                longest = longest.max(run);
+            } else {
+                run = 0;
+            }
+            last = Some(frame);
+            let action = expert.act(&obs, 1.0);
+            let r = env.step(Some(&action)).unwrap();
+            steps += 1;
+            if r.done() {
+                break;
+            }
+            obs = r.observed;
+        }
+        assert!(
+            longest < 10,
+            "{task} on {embodiment}: the wrist camera repeated a frame {longest} times in {steps} steps"
+        );
+    }
+}
