@@ -570,12 +570,20 @@ fn arm_step_and_frame_cost() {
 /// while a joint moves) has no reason to call a moving wrist camera frozen.
 #[test]
 fn wrist_frames_change_while_the_arm_moves() {
-    for (task, embodiment) in [("reach", "planar2"), ("reach", "ur5"), ("lift", "franka")] {
+    // Gentle operators move least per step, so they are the hardest case.
+    let pace = 0.6;
+    let mut runs: Vec<(&str, &str, u64)> = (0..12).map(|seed| ("reach", "planar2", seed)).collect();
+    runs.extend([
+        ("reach", "ur5", 3),
+        ("reach", "franka", 3),
+        ("lift", "franka", 3),
+    ]);
+    for (task, embodiment, seed) in runs {
         let c = config(task, embodiment, true);
         let mut env = crate::build_env(&c).unwrap();
         let mut expert = crate::expert_for(&c).unwrap();
         expert.reset();
-        let mut obs = env.reset(3);
+        let mut obs = env.reset(seed);
         let mut last: Option<Vec<u8>> = None;
         let (mut run, mut longest, mut steps) = (0u32, 0u32, 0u32);
         loop {
@@ -587,7 +595,7 @@ fn wrist_frames_change_while_the_arm_moves() {
                 run = 0;
             }
             last = Some(frame);
-            let action = expert.act(&obs, 1.0);
+            let action = expert.act(&obs, pace);
             let r = env.step(Some(&action)).unwrap();
             steps += 1;
             if r.done() {
@@ -597,7 +605,7 @@ fn wrist_frames_change_while_the_arm_moves() {
         }
         assert!(
             longest < 10,
-            "{task} on {embodiment}: the wrist camera repeated a frame {longest} times in {steps} steps"
+            "{task} on {embodiment}, seed {seed}: the wrist camera repeated a frame {longest} times in {steps} steps"
         );
     }
 }
