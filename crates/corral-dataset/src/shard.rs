@@ -341,28 +341,11 @@ fn scan_linear(mut file: File, path: &Path, bytes: u64) -> Result<ScannedShard, 
             Err(_) => break,
         };
         let end = raw.offset + raw.bytes.len() as u64;
+        if opening_record(path, &record, &mut seen_header, &mut seen_dataset)? {
+            boundary = end;
+            continue;
+        }
         match record {
-            Record::Header(_) if !seen_header => {
-                seen_header = true;
-                boundary = end;
-            }
-            _ if !seen_header => {
-                return Err(not_a_shard(path, "it has no MCAP header record"));
-            }
-            Record::Metadata(m) if !seen_dataset => {
-                if m.name != DATASET_METADATA_NAME {
-                    return Err(not_a_shard(
-                        path,
-                        "its first metadata record is not `dataset`",
-                    ));
-                }
-                check_dataset_record(path, &m.metadata)?;
-                seen_dataset = true;
-                boundary = end;
-            }
-            _ if !seen_dataset => {
-                return Err(not_a_shard(path, "it has no `dataset` metadata record"));
-            }
             Record::Metadata(m) => {
                 if m.name.starts_with(EPISODE_METADATA_PREFIX) {
                     let tags = parse_episode_tags(&m.name, &m.metadata)
@@ -397,6 +380,43 @@ fn scan_linear(mut file: File, path: &Path, bytes: u64) -> Result<ScannedShard, 
     }
     shard.torn_tail_bytes = bytes.saturating_sub(boundary);
     Ok(shard)
+}
+
+/// The records every shard opens with, in order: the MCAP header, then the `dataset` metadata
+/// record. `Ok(true)` if `record` is the next of them (checked); `Ok(false)` for a record after
+/// the opening; an error if the opening is missing or wrong.
+fn opening_record(
+    path: &Path,
+    record: &Record<'_>,
+    seen_header: &mut bool,
+    seen_dataset: &mut bool,
+) -> Result<bool, DatasetError> {
+    if !*seen_header {
+        return match record {
+            Record::Header(_) => {
+                *seen_header = true;
+                Ok(true)
+            }
+            _ => Err(not_a_shard(path, "it has no MCAP header record")),
+        };
+    }
+    if !*seen_dataset {
+        return match record {
+            Record::Metadata(m) => {
+                if m.name != DATASET_METADATA_NAME {
+                    return Err(not_a_shard(
+                        path,
+                        "its first metadata record is not `dataset`",
+                    ));
+                }
+                check_dataset_record(path, &m.metadata)?;
+                *seen_dataset = true;
+                Ok(true)
+            }
+            _ => Err(not_a_shard(path, "it has no `dataset` metadata record")),
+        };
+    }
+    Ok(false)
 }
 
 fn collect_channels(chunk: &[u8], channels: &mut HashMap<u16, String>) -> Result<(), McapError> {
@@ -698,26 +718,11 @@ pub(crate) fn salvage(path: &Path) -> Result<Salvaged, DatasetError> {
                 continue;
             }
         };
+        if opening_record(path, &record, &mut seen_header, &mut seen_dataset)? {
+            boundary = end;
+            continue;
+        }
         match record {
-            Record::Header(_) if !seen_header => {
-                seen_header = true;
-                boundary = end;
-            }
-            _ if !seen_header => return Err(not_a_shard(path, "it has no MCAP header record")),
-            Record::Metadata(m) if !seen_dataset => {
-                if m.name != DATASET_METADATA_NAME {
-                    return Err(not_a_shard(
-                        path,
-                        "its first metadata record is not `dataset`",
-                    ));
-                }
-                check_dataset_record(path, &m.metadata)?;
-                seen_dataset = true;
-                boundary = end;
-            }
-            _ if !seen_dataset => {
-                return Err(not_a_shard(path, "it has no `dataset` metadata record"));
-            }
             Record::Metadata(m) => {
                 if m.name.starts_with(EPISODE_METADATA_PREFIX) {
                     let id = m
