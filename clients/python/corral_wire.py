@@ -62,7 +62,7 @@ MESSAGE_NAMES = {tag: name for name, tag in MESSAGE_TAGS.items()}
 ACTION_PAYLOADS = ["JointPositions", "EndEffectorDelta", "Gripper", "Discrete", "JointEfforts"]
 # Careful: not the order of ACTION_PAYLOADS.
 ACTION_KINDS = ["JointEfforts", "JointPositions", "EndEffectorDelta", "Gripper", "Discrete"]
-CONTROL_COMMANDS = ["StartEpisode", "Discard", "EndSession"]
+CONTROL_COMMANDS = ["StartEpisode", "Discard", "EndSession", "EndEpisode"]
 EPISODE_OUTCOMES = ["Success", "Failure", "Truncated", "Aborted"]
 IMAGE_ENCODINGS = ["PngRgb8", "PngDepthMm16", "RawRgb8"]
 SESSION_EVENT_KINDS = [
@@ -215,7 +215,8 @@ def encode_action(session_id, episode_id, operator_id, seq, sent_at_ns, payload)
 def encode_session_control(session_id, operator_id, command):
     """`Message::SessionControl`: query corral/v1/session/{session_id}/control.
 
-    `command` is "StartEpisode", "Discard" or "EndSession". The reply is Ack or Refused."""
+    `command` is "StartEpisode", "Discard", "EndSession" or "EndEpisode" (end the running
+    episode now and record it). The reply is Ack or Refused."""
     w = _Writer()
     w.u32(MESSAGE_TAGS["SessionControl"], "message tag")
     w.string(session_id, "session_id")

@@ -57,6 +57,7 @@ ENCODED = {
     "session-control-start-episode": lambda: cw.encode_session_control("s1", "alice", "StartEpisode"),
     "session-control-discard": lambda: cw.encode_session_control("s1", "alice", "Discard"),
     "session-control-end-session": lambda: cw.encode_session_control("s1", "alice", "EndSession"),
+    "session-control-end-episode": lambda: cw.encode_session_control("s1", "alice", "EndEpisode"),
     "join": lambda: cw.encode_join("alice", "secret", "python", "0.1.0"),
 }
 

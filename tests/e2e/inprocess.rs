@@ -117,8 +117,9 @@ async fn malformed_bytes_everywhere_are_dropped_and_collection_goes_on() {
     client.close().await;
 }
 
-/// A NaN, an out-of-bounds, a wrong-kind, a stale and a wrong-episode action never reach
-/// physics: in lockstep, only an accepted action advances the episode by a step.
+/// A NaN, a wrong-size, a wrong-kind, a stale and a wrong-episode action never reach physics
+/// (an out-of-bounds one is clipped and applied): in lockstep, only an accepted action
+/// advances the episode by a step.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn invalid_and_stale_actions_never_reach_physics() {
     let tmp = tempfile::tempdir().unwrap();
@@ -208,7 +209,6 @@ async fn invalid_and_stale_actions_never_reach_physics() {
     // Bad ones, each given time to arrive.
     let bad = [
         send(11, &episode_id, ActionPayload::JointEfforts(vec![f64::NAN])),
-        send(12, &episode_id, ActionPayload::JointEfforts(vec![2.5])),
         send(13, &episode_id, ActionPayload::JointEfforts(vec![0.1, 0.1])),
         send(14, &episode_id, ActionPayload::Discrete(1)),
         send(9, &episode_id, ActionPayload::JointEfforts(vec![0.1])), // stale

@@ -6,6 +6,8 @@
 //! - `replay`: every recorded episode re-simulates bit for bit (`corral replay`).
 //! - `kill9`: the archiver and a worker killed with SIGKILL while collecting; nothing lost or
 //!   doubled.
+//! - `terminal`: the terminal client in a tmux pane (keys in, screen captured) and the
+//!   replay client, each recording a tagged episode.
 //! - `checks`: the dataset assertions both share.
 
 // Tests unwrap by design.
@@ -16,4 +18,6 @@ mod faults;
 mod inprocess;
 mod kill9;
 mod multiprocess;
+mod python_client;
 mod replay;
+mod terminal;

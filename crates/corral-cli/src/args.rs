@@ -47,6 +47,12 @@ pub enum Command {
     Status(StatusArgs),
     /// Re-simulate a recorded episode from its config, seed and actions and compare every step.
     Replay(crate::replay::ReplayArgs),
+    /// Behaviour cloning: train a policy on a dataset, evaluate it in the simulator, compare
+    /// operators and augmentations.
+    #[command(subcommand)]
+    Bc(crate::bc_cmd::BcCommand),
+    /// The web teleop page: operators open http://GATEWAY:8090/ in a browser and drive.
+    Gateway(crate::gateway_cmd::GatewayArgs),
 }
 
 /// How a role joins the bus; every flag overrides the config file's `[bus]`.
@@ -146,8 +152,8 @@ pub struct ArchiverArgs {
 pub struct TeleopArgs {
     #[command(flatten)]
     pub bus: BusArgs,
-    /// Drive with the scripted operator (the only client so far).
-    #[arg(long)]
+    /// Drive with the scripted operator instead of the terminal client.
+    #[arg(long, conflicts_with = "replay")]
     pub bot: bool,
     /// Operator id.
     #[arg(long)]
@@ -174,6 +180,37 @@ pub struct TeleopArgs {
     /// Stop after this many episodes.
     #[arg(long)]
     pub episodes: Option<u32>,
+    /// Read a gamepad too (terminal client).
+    #[arg(long)]
+    pub gamepad: bool,
+    /// Key and gamepad bindings layered over the built-in ones (TOML shaped like
+    /// config/teleop.toml; every entry optional).
+    #[arg(long)]
+    pub mapping: Option<PathBuf>,
+    /// Show a latency warning when the median round trip exceeds this, milliseconds.
+    #[arg(long, default_value_t = 100)]
+    pub latency_warning_ms: u64,
+    /// Start each next episode without waiting for the start key.
+    #[arg(long)]
+    pub auto_start: bool,
+    /// Redraws per second at most (terminal client).
+    #[arg(long, default_value_t = 60, value_parser = clap::value_parser!(u32).range(1..))]
+    pub max_fps: u32,
+    /// The terminal client's log file (the screen is the HUD's); default corral-teleop.log in
+    /// the temporary directory.
+    #[arg(long)]
+    pub log: Option<PathBuf>,
+    /// Replay this recorded episode: its commanded actions are streamed as an operator would
+    /// (demos, load tests).
+    #[arg(long, requires = "dataset")]
+    pub replay: Option<String>,
+    /// Dataset holding the episode to replay.
+    #[arg(long)]
+    pub dataset: Option<PathBuf>,
+    /// How many times to replay the episode.
+    #[arg(long = "loop", value_name = "N", default_value_t = 1,
+          value_parser = clap::value_parser!(u32).range(1..))]
+    pub loops: u32,
 }
 
 #[derive(Debug, Args)]
@@ -214,6 +251,11 @@ pub enum DatasetCommand {
     /// magnitude, jerk, rate and latency; style-bias flags, outlier episodes, plan completion,
     /// quarantine reasons; optionally a self-contained HTML report with plots.
     Audit(crate::audit_cmd::AuditArgs),
+    /// Seeded, tagged augmented copies of every episode (observation noise, action perturbation,
+    /// temporal subsampling, image noise and crops) into a new dataset.
+    Augment(crate::augment_cmd::AugmentArgs),
+    /// Export to LeRobot v3.0 (parquet) or robomimic (HDF5) for training.
+    Export(crate::export_cmd::ExportArgs),
 }
 
 #[derive(Debug, Args)]
@@ -259,4 +301,11 @@ pub enum BenchWhich {
     },
     /// Session density: how many sessions one worker process sustains at the control rate.
     Sim(crate::bench_sim::SimArgs),
+    /// Behaviour-cloning training steps/s on the CPU (candle) vs a plain-Rust MLP, same batch.
+    Bc(crate::bench_bc::BcBenchArgs),
+    /// Export throughput to LeRobot and robomimic (frames/s) next to reading the source.
+    Export(crate::bench_export::ExportBenchArgs),
+    /// The operator's round trip, key → frame, for the direct client and through the web
+    /// gateway, next to raw Zenoh ping-pong.
+    Teleop(crate::bench_teleop::BenchTeleopArgs),
 }

@@ -48,6 +48,15 @@ pub async fn run(args: BenchArgs) -> anyhow::Result<()> {
         .await
         .context("the dataset benchmark panicked")?,
         BenchWhich::Sim(args) => crate::bench_sim::run(args).await,
+        BenchWhich::Bc(args) => tokio::task::spawn_blocking(move || crate::bench_bc::run(args))
+            .await
+            .context("the bc benchmark panicked")?,
+        BenchWhich::Export(args) => {
+            tokio::task::spawn_blocking(move || crate::bench_export::run(args))
+                .await
+                .context("the export benchmark panicked")?
+        }
+        BenchWhich::Teleop(args) => crate::bench_teleop::run(args).await,
         BenchWhich::Rtt { samples, tasks } => {
             let tasks: Vec<String> = if tasks.is_empty() {
                 corral_sim::tasks().iter().map(|t| t.to_string()).collect()
@@ -63,7 +72,7 @@ pub async fn run(args: BenchArgs) -> anyhow::Result<()> {
 }
 
 /// Encoded sizes of one action and one observation of `task`, as the worker would send them.
-fn payload_sizes(task: &str) -> anyhow::Result<(usize, usize)> {
+pub(crate) fn payload_sizes(task: &str) -> anyhow::Result<(usize, usize)> {
     let mut env = corral_sim::make_env(task)?;
     let observed = env.reset(1);
     let spec = env.spec().clone();

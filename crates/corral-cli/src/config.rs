@@ -113,7 +113,11 @@ fn parse_mode(s: &str) -> anyhow::Result<Mode> {
 }
 
 /// Flags over file over `default`.
-fn bus(args: &BusArgs, file: &FileConfig, default: BusConfig) -> anyhow::Result<BusConfig> {
+pub(crate) fn bus(
+    args: &BusArgs,
+    file: &FileConfig,
+    default: BusConfig,
+) -> anyhow::Result<BusConfig> {
     let mut cfg = file.bus.clone().unwrap_or(default);
     if let Some(mode) = &args.mode {
         cfg.mode = parse_mode(mode)?;
@@ -136,7 +140,7 @@ fn bus(args: &BusArgs, file: &FileConfig, default: BusConfig) -> anyhow::Result<
     Ok(cfg)
 }
 
-fn client_default() -> BusConfig {
+pub(crate) fn client_default() -> BusConfig {
     BusConfig::client(vec![DEFAULT_ROUTER.to_string()])
 }
 

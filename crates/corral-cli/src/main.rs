@@ -3,13 +3,21 @@
 
 mod args;
 mod audit_cmd;
+mod augment_cmd;
+mod bc_cmd;
 mod bench;
+mod bench_bc;
 mod bench_dataset;
+mod bench_export;
 mod bench_sim;
+mod bench_teleop;
 mod config;
 mod dataset_cmd;
+mod export_cmd;
+mod gateway_cmd;
 mod replay;
 mod status;
+mod teleop_cmd;
 mod up;
 
 use std::process::ExitCode;
@@ -30,7 +38,8 @@ fn main() -> ExitCode {
             | Command::Status(_)
             | Command::Replay(_)
     );
-    init_logging(cli.verbose, quiet);
+    let log_file = teleop_cmd::log_file(&cli.command);
+    init_logging(cli.verbose, quiet, log_file.as_deref());
     // Zenoh needs a multi-threaded runtime (it panics on current_thread).
     let runtime = match tokio::runtime::Builder::new_multi_thread()
         .enable_all()
@@ -51,7 +60,7 @@ fn main() -> ExitCode {
     }
 }
 
-fn init_logging(verbose: u8, quiet: bool) {
+fn init_logging(verbose: u8, quiet: bool, file: Option<&std::path::Path>) {
     let default = match (verbose, quiet) {
         (0, true) => "warn",
         (0, false) => {
@@ -62,12 +71,22 @@ fn init_logging(verbose: u8, quiet: bool) {
     };
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
-    tracing_subscriber::fmt()
+    let fmt = tracing_subscriber::fmt()
         .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .with_target(false)
-        .init();
+        .with_target(false);
+    // The terminal client's screen is its HUD: its log goes to a file (none if unwritable).
+    let opened = file.map(|p| std::fs::File::options().create(true).append(true).open(p));
+    match opened {
+        Some(Ok(f)) => fmt
+            .with_writer(std::sync::Mutex::new(f))
+            .with_ansi(false)
+            .init(),
+        Some(Err(_)) => fmt.with_writer(std::io::sink).init(),
+        None => fmt
+            .with_writer(std::io::stderr)
+            .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+            .init(),
+    }
 }
 
 async fn dispatch(cli: Cli) -> anyhow::Result<()> {
@@ -126,14 +145,7 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
             );
             Ok(())
         }
-        Command::Teleop(args) => {
-            let cfg = config::bot(&args, &file)?;
-            let report = corral_teleop::run_bot(cfg, shutdown_signal())
-                .await
-                .context("teleop bot")?;
-            println!("{}", up::bot_line(&report));
-            Ok(())
-        }
+        Command::Teleop(args) => teleop_cmd::run(args, &file).await,
         Command::Dataset(DatasetCommand::Info { path, json }) => {
             let reader = corral_dataset::DatasetReader::open(&path)
                 .with_context(|| format!("while opening {}", path.display()))?;
@@ -154,9 +166,13 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Dataset(DatasetCommand::Filter(args)) => dataset_cmd::filter(args),
         Command::Dataset(DatasetCommand::Recover(args)) => dataset_cmd::recover_cmd(args),
         Command::Dataset(DatasetCommand::Audit(args)) => audit_cmd::run(args),
+        Command::Dataset(DatasetCommand::Augment(args)) => augment_cmd::run(args),
+        Command::Dataset(DatasetCommand::Export(args)) => export_cmd::run(args),
         Command::Bench(args) => bench::run(args).await,
         Command::Status(args) => status::run(args, &file).await,
         Command::Replay(args) => replay::run(args),
+        Command::Bc(command) => bc_cmd::run(command),
+        Command::Gateway(args) => gateway_cmd::run(args, &file).await,
     }
 }
 

@@ -176,7 +176,12 @@ pub fn replay(record: &EpisodeRecord, tolerance: f64) -> anyhow::Result<ReplayRe
     for (i, step) in record.steps.iter().enumerate() {
         let index = step.index;
         compare_state(&mut worst, index, &observed, step);
-        let result = match env.step(step.action_commanded.as_ref()) {
+        // The worker clips a finite out-of-bounds command before applying it; so does replay.
+        let applied = step
+            .action_commanded
+            .as_ref()
+            .map(|a| corral_sim::clip_action(&meta.action_space, a).0);
+        let result = match env.step(applied.as_ref()) {
             Ok(r) => r,
             Err(e) => {
                 // The recorded action could not be applied (or the episode was already over):

@@ -549,6 +549,9 @@ pub struct AuditReport {
     pub validation: ValidationSummary,
     /// Episodes listed by the dataset that could not be read.
     pub unreadable: Vec<UnreadableEpisode>,
+    /// Augmented episodes (`corral dataset augment`, [`crate::augment::is_augmented`]) in the
+    /// dataset: listed, and left out of every figure above (nobody collected them).
+    pub augmented: Vec<String>,
     /// The per-episode numbers everything above comes from (the HTML plots use them; left out of
     /// the JSON to keep it small).
     #[serde(skip)]
@@ -849,6 +852,7 @@ pub fn audit(
         plan,
         validation,
         unreadable: Vec::new(),
+        augmented: Vec::new(),
         episode_metrics: episodes,
     }
 }
@@ -951,8 +955,14 @@ pub fn audit_dir(
     let total = entries.len() as u64;
     let mut metrics = Vec::with_capacity(entries.len());
     let mut unreadable = Vec::new();
+    let mut augmented = Vec::new();
     for (done, entry) in entries.iter().enumerate() {
         let id = &entry.meta.episode_id;
+        if crate::augment::is_augmented(entry) {
+            augmented.push(id.clone());
+            progress(done as u64 + 1, total);
+            continue;
+        }
         match reader.read_episode(id) {
             Ok(record) => {
                 let mut m = EpisodeMetrics::from_record(&record);
@@ -968,6 +978,7 @@ pub fn audit_dir(
     }
     let mut report = audit(&path.display().to_string(), metrics, options, plan);
     report.unreadable = unreadable;
+    report.augmented = augmented;
     Ok(report)
 }
 
@@ -1267,6 +1278,13 @@ impl fmt::Display for AuditReport {
             }
         } else {
             writeln!(f, "{}", Self::NO_VALIDATION)?;
+        }
+        if !self.augmented.is_empty() {
+            writeln!(
+                f,
+                "\nAugmented episodes: {} (not collected; left out of every figure above)",
+                self.augmented.len()
+            )?;
         }
         if !self.unreadable.is_empty() {
             writeln!(f, "\nUnreadable episodes (left out of every figure above)")?;

@@ -121,6 +121,16 @@ pub enum DatasetError {
         /// Output directory.
         path: PathBuf,
     },
+
+    /// An augmentation (`corral dataset augment`) was given a bad specification, or cannot be
+    /// applied to an episode (a camera frame that does not decode, …).
+    #[error("augmentation {spec:?}: {reason}")]
+    Augmentation {
+        /// The transform specification, e.g. `obs-noise:0.01`.
+        spec: String,
+        /// What is wrong, naming the episode, step and camera where one is involved.
+        reason: String,
+    },
 }
 
 impl DatasetError {

@@ -20,6 +20,7 @@
 //! episodes are committed in quarantine, [`Validation`]); [`stats`], exact per-dimension
 //! statistics stored with every episode, which add up across episodes and datasets; [`merge`],
 //! [`filter`] and [`recover`], the library side of `corral dataset merge | filter | recover`.
+//! [`augment`] writes seeded, tagged augmented copies of a dataset's episodes for training.
 //!
 //! ```
 //! use corral_dataset::{CommitOutcome, DatasetReader, DatasetWriter, WriterOptions};
@@ -101,6 +102,7 @@
 //! code).
 
 pub mod audit;
+pub mod augment;
 mod error;
 pub mod filter;
 mod hash;
@@ -116,6 +118,7 @@ pub mod validate;
 mod writer;
 
 pub use audit::{AuditOptions, AuditReport, audit_dir, render_html};
+pub use augment::{AugmentSummary, Transform, augment_dataset, augment_episode};
 pub use error::DatasetError;
 pub use hash::content_hash;
 pub use info::{DatasetInfo, ShardInfo};

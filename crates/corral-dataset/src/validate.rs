@@ -17,8 +17,9 @@
 //! * **non-finite numbers** (NaN, ±∞) in state, gripper, commanded and executed actions,
 //!   reward, object poses, sim time and the nominal rate. (±∞ bounds of the action space are
 //!   legitimate: an unbounded dimension.)
-//! * **bounds**: commanded and executed actions against the embodiment's own declared
-//!   `action_space` bounds; discrete choices `>= n`.
+//! * **bounds**: executed actions against the embodiment's own declared `action_space` bounds
+//!   (a commanded action outside them is legitimate: the worker clipped it, and recorded both);
+//!   discrete choices `>= n`.
 //! * **too short**: fewer than [`GateConfig::min_steps`] steps. A successful classic-control
 //!   episode is never that short: the pendulum must hold upright for 20 steps, the cart-pole
 //!   succeeds by surviving 500.
@@ -460,13 +461,9 @@ fn check_commanded(i: usize, step: &Step, space: &ActionSpace, space_ok: bool, t
                 space.low.len()
             )
         });
-        return;
     }
-    if let Some((d, v, low, high)) = out_of_bounds(&values, space) {
-        tally.add(Defect::ActionOutOfBounds, || {
-            format!("steps[{i}].action_commanded[{d}] = {v} is outside [{low}, {high}]")
-        });
-    }
+    // A finite command outside the bounds is not a defect: the worker clips it to the bounds
+    // and records both (the executed action is checked against the bounds below).
 }
 
 /// Whether the executed action is in the space's own coordinates (one value per dimension).

@@ -7,8 +7,8 @@ use corral_bus::{Bus, BusConfig, Latest, Publisher, Qos, Queue, keys};
 use corral_sim::scripted::{OperatorProfile, ScriptedOperator};
 use corral_sim::{EnvConfig, Observed};
 use corral_wire::record::EpisodeOutcome;
-use corral_wire::teleop_to_coordinator::{Assignment, Join, JoinReply};
-use corral_wire::teleop_to_worker::{Action, ControlCommand, SessionControl};
+use corral_wire::teleop_to_coordinator::Assignment;
+use corral_wire::teleop_to_worker::{Action, ControlCommand};
 use corral_wire::worker_to_teleop::SessionEventKind;
 use corral_wire::{Message, unix_now_ns};
 
@@ -142,37 +142,15 @@ async fn collect(bus: &Bus, config: &BotConfig, report: &mut BotReport) -> Resul
 
 /// Joins, retrying while the coordinator says work may come; `None` when it says none will.
 async fn join(bus: &Bus, config: &BotConfig) -> Result<Option<Assignment>, TeleopError> {
-    let join = Message::Join(Join {
-        operator_id: config.operator_id.clone(),
-        token: config.token.clone(),
-        client: "bot".into(),
-        software_version: corral_wire::SOFTWARE_VERSION.into(),
-    });
-    let deadline = Instant::now() + config.join_timeout;
-    let mut last = String::from("coordinator not reachable");
-    while Instant::now() < deadline {
-        match bus
-            .query(keys::COORDINATOR_JOIN, &join, config.reply_timeout)
-            .await
-        {
-            Ok(Message::JoinReply(JoinReply::Assigned(a))) => return Ok(Some(a)),
-            Ok(Message::JoinReply(JoinReply::Refused { reason })) => {
-                return Err(TeleopError::Refused(reason));
-            }
-            Ok(Message::JoinReply(JoinReply::NoWork { retry: false, .. })) => return Ok(None),
-            Ok(Message::JoinReply(JoinReply::NoWork {
-                reason,
-                retry: true,
-            })) => last = reason,
-            Ok(other) => last = format!("unexpected reply {}", other.kind()),
-            Err(e) => last = e.to_string(),
-        }
-        tokio::time::sleep(Duration::from_millis(250)).await;
-    }
-    Err(TeleopError::Protocol(format!(
-        "no assignment within {:?}: {last}",
-        config.join_timeout
-    )))
+    crate::client::join(
+        bus,
+        &config.operator_id,
+        &config.token,
+        "bot",
+        config.join_timeout,
+        config.reply_timeout,
+    )
+    .await
 }
 
 /// How a session ended for the bot.
@@ -243,7 +221,11 @@ async fn drive_one_session(
             .episodes
             .is_some_and(|n| report.episodes.len() as u32 >= n)
         {
-            control(bus, config, sid, ControlCommand::EndSession).await?;
+            if let Err(e) = control(bus, config, sid, ControlCommand::EndSession).await {
+                // Closed meanwhile (episode limit, worker gone): nothing left to end.
+                tracing::debug!(session = %sid, error = %e, "EndSession not acknowledged");
+                return after_silence(&mut sb.events, config.reply_timeout).await;
+            }
             break;
         }
         match control(bus, config, sid, ControlCommand::StartEpisode).await {
@@ -253,6 +235,12 @@ async fn drive_one_session(
             Err(TeleopError::Protocol(reason)) if reason.contains("limit") => {
                 tracing::info!(session = %sid, reason = %reason, "no more episodes in this session");
                 break;
+            }
+            // No answer: the worker died (the coordinator moves us; its Reassigned event is
+            // on its way) or closed the session meanwhile.
+            Err(TeleopError::Bus(e)) => {
+                tracing::info!(session = %sid, error = %e, "no answer to StartEpisode");
+                return after_silence(&mut sb.events, config.reply_timeout).await;
             }
             Err(e) => return Err(e),
         }
@@ -392,24 +380,23 @@ async fn control(
     sid: &str,
     command: ControlCommand,
 ) -> Result<(), TeleopError> {
-    let message = Message::SessionControl(SessionControl {
-        session_id: sid.to_string(),
-        operator_id: config.operator_id.clone(),
-        command: command.clone(),
-    });
-    match bus
-        .query(&keys::session_control(sid), &message, config.reply_timeout)
-        .await?
-    {
-        Message::Ack => Ok(()),
-        Message::Refused { reason } => Err(TeleopError::Protocol(format!(
-            "{command:?} refused: {reason}"
-        ))),
-        other => Err(TeleopError::Protocol(format!(
-            "unexpected reply {} to {command:?}",
-            other.kind()
-        ))),
+    crate::client::control(bus, &config.operator_id, sid, command, config.reply_timeout).await
+}
+
+/// After a control went unanswered: the session's fate arrives as an event (`Reassigned`,
+/// `SessionClosed`), or the session is gone without one.
+async fn after_silence(events: &mut Queue, timeout: Duration) -> Result<SessionEnd, TeleopError> {
+    let deadline = Instant::now() + 2 * timeout;
+    while Instant::now() < deadline {
+        match wait_event(events, deadline.saturating_duration_since(Instant::now())).await {
+            Ok(SessionEventKind::Reassigned { assignment }) => {
+                return Ok(SessionEnd::Reassigned(Box::new(assignment)));
+            }
+            Ok(SessionEventKind::SessionClosed { .. }) | Err(_) => return Ok(SessionEnd::Closed),
+            Ok(_) => {}
+        }
     }
+    Ok(SessionEnd::Closed)
 }
 
 async fn wait_event(

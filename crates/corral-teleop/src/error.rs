@@ -15,4 +15,7 @@ pub enum TeleopError {
     /// The scripted policy could not be built for the task.
     #[error(transparent)]
     Sim(#[from] corral_sim::SimError),
+    /// The terminal could not be set up, read or drawn to.
+    #[error("terminal: {0}")]
+    Terminal(std::io::Error),
 }

@@ -317,6 +317,10 @@ mod tests {
                 control(ControlCommand::EndSession),
             ),
             (
+                "session-control-end-episode",
+                control(ControlCommand::EndEpisode),
+            ),
+            (
                 "join",
                 Message::Join(Join {
                     operator_id: "alice".into(),

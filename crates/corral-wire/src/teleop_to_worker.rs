@@ -98,4 +98,8 @@ pub enum ControlCommand {
     Discard,
     /// The operator is done: end the session after the running episode.
     EndSession,
+    /// End the running episode now and record it ("next"): the outcome is `Success` if the
+    /// task's success condition holds at the last step taken, otherwise `Failure`. Refused when
+    /// no episode is running or it has no step yet.
+    EndEpisode,
 }

@@ -12,8 +12,10 @@
 //!
 //! Data path inside a worker:
 //! - actions arrive on a latest-value slot (a ring of one): the control loop reads the newest at
-//!   each tick; stale or reordered sequence numbers, wrong episodes, NaN and out-of-bounds
-//!   actions are rejected before they reach physics;
+//!   each tick; stale or reordered sequence numbers, wrong episodes, NaN, wrong kinds and
+//!   sizes are rejected before they reach physics, and finite values outside the action
+//!   space's bounds are clipped to them (the step records the action as received and what the
+//!   actuators got);
 //! - observations go out with the teleop QoS (drop, express);
 //! - finished episodes are written to a durable spool directory ([`SpoolConfig`]: fsynced before
 //!   they are queued for upload, deleted only once the archiver has committed them, re-delivered
@@ -87,6 +89,12 @@ pub struct WorkerReport {
     pub episodes_refused: u32,
     /// Episodes still undelivered at shutdown.
     pub episodes_undelivered: u32,
+    /// Actions that never reached physics: stale or reordered sequence numbers, another
+    /// episode or session, non-finite values, wrong kind or size.
+    pub actions_rejected: u64,
+    /// Actions with a value outside the action space's bounds, applied clipped to them (the
+    /// step records the action as received and what the actuators got).
+    pub actions_clipped: u64,
 }
 
 /// Runs a worker until `shutdown` resolves.
@@ -116,6 +124,7 @@ pub async fn run(
     let cancel = CancellationToken::new();
     let (upload_tx, upload_rx) = mpsc::channel(uploader::HANDOFF_QUEUE);
     let stats = std::sync::Arc::new(uploader::UploadStats::default());
+    let action_stats = std::sync::Arc::new(session::ActionStats::default());
     // Episodes travel on a session (and so a connection) of their own: a large episode never
     // queues in front of an observation on the teleop connection.
     let archive_bus = Bus::open(&config.bus).await?;
@@ -151,6 +160,7 @@ pub async fn run(
                                     open: open.clone(),
                                     upload: upload_tx.clone(),
                                     stats: stats.clone(),
+                                    actions: action_stats.clone(),
                                     cancel: session_cancel.clone(),
                                 };
                                 // Declare the session's keys before confirming, so the
@@ -211,6 +221,12 @@ pub async fn run(
     report.episodes_committed = stats.committed.load(std::sync::atomic::Ordering::Relaxed);
     report.episodes_refused = stats.refused.load(std::sync::atomic::Ordering::Relaxed);
     report.episodes_undelivered = stats.undelivered();
+    report.actions_rejected = action_stats
+        .rejected
+        .load(std::sync::atomic::Ordering::Relaxed);
+    report.actions_clipped = action_stats
+        .clipped
+        .load(std::sync::atomic::Ordering::Relaxed);
     archive_bus.close().await;
     bus.close().await;
     Ok(report)

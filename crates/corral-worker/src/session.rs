@@ -13,7 +13,7 @@ use corral_bus::{Bus, Latest, Publisher, Qos, Queryable, Received, Request, keys
 use corral_sim::Env;
 use corral_wire::coordinator_to_worker::OpenSession;
 use corral_wire::record::{CameraImage, EpisodeMeta, EpisodeOutcome, Step, StepTimes};
-use corral_wire::teleop_to_worker::{Action, ControlCommand};
+use corral_wire::teleop_to_worker::{Action, ActionPayload, ControlCommand};
 use corral_wire::worker_to_archiver::EpisodeRecord;
 use corral_wire::worker_to_teleop::{Observation, SessionEvent, SessionEventKind};
 use corral_wire::{Message, unix_now_ns};
@@ -66,16 +66,30 @@ pub(crate) struct SessionContext {
     pub open: OpenSession,
     pub upload: mpsc::Sender<crate::uploader::Handoff>,
     pub stats: std::sync::Arc<crate::uploader::UploadStats>,
+    pub actions: std::sync::Arc<ActionStats>,
     pub cancel: CancellationToken,
 }
 
-/// Why actions were refused in a session, counted and logged once per kind.
+/// The worker's action counters, summed over its sessions (reported in
+/// [`crate::WorkerReport`]).
+#[derive(Debug, Default)]
+pub(crate) struct ActionStats {
+    /// Actions that never reached physics (stale, wrong episode, invalid, foreign).
+    pub rejected: std::sync::atomic::AtomicU64,
+    /// Accepted actions with a value outside the bounds, applied clipped to them.
+    pub clipped: std::sync::atomic::AtomicU64,
+}
+
+/// What happened to a session's actions that were not applied as sent, counted and logged once
+/// per kind.
 #[derive(Debug, Default)]
 struct Rejections {
     stale: u64,
     wrong_episode: u64,
     invalid: u64,
     foreign: u64,
+    /// Not a rejection: accepted, but applied clipped to the action space's bounds.
+    clipped: u64,
 }
 
 impl Rejections {
@@ -95,6 +109,21 @@ impl Rejections {
                 "rejecting action (logged once per kind)"
             );
         }
+    }
+
+    fn note_clipped(&mut self, session: &str, detail: &str) {
+        self.clipped += 1;
+        if self.clipped == 1 {
+            tracing::info!(
+                session,
+                detail,
+                "clipping action to the action space's bounds (logged once)"
+            );
+        }
+    }
+
+    fn rejected(&self) -> u64 {
+        self.stale + self.wrong_episode + self.invalid + self.foreign
     }
 }
 
@@ -200,7 +229,7 @@ pub(crate) async fn run(prepared: Prepared) -> Result<(), WorkerError> {
                 reply(request, Message::Ack).await;
                 break "ended by the operator".to_string();
             }
-            Ok(ControlCommand::Discard) => {
+            Ok(ControlCommand::Discard | ControlCommand::EndEpisode) => {
                 reply(request, refused("no episode is running")).await;
                 continue;
             }
@@ -278,6 +307,11 @@ pub(crate) async fn run(prepared: Prepared) -> Result<(), WorkerError> {
     )
     .await;
     tracing::info!(session = %sid, reason = %close_reason, ?rejections, "session closed");
+    use std::sync::atomic::Ordering::Relaxed;
+    ctx.actions
+        .rejected
+        .fetch_add(rejections.rejected(), Relaxed);
+    ctx.actions.clipped.fetch_add(rejections.clipped, Relaxed);
     Ok(())
 }
 
@@ -316,12 +350,22 @@ async fn event(events: &Publisher, sid: &str, kind: SessionEventKind) {
 }
 
 /// The action being applied, with its arrival time.
+#[derive(Debug)]
 struct Current {
+    /// As received: recorded as the step's `action_commanded`.
     action: Action,
+    /// What physics gets: `action.payload` clipped to the action space's bounds.
+    applied: ActionPayload,
     received_ns: u64,
 }
 
 /// Checks an incoming action; returns it if it may drive the robot.
+///
+/// Rejected (never applied, and its `seq` not taken as the last applied): anything but an
+/// `Action`, an action for another session or episode, a `seq` not above the last applied one
+/// (stale or reordered), and, after clipping to the bounds, anything [`corral_sim::validate_action`]
+/// refuses (non-finite values, wrong kind or size, a discrete choice out of range). A finite
+/// value outside the bounds is clipped and the action applied.
 fn accept(
     received: Received,
     sid: &str,
@@ -346,13 +390,18 @@ fn accept(
         rejections.note(sid, "stale", &format!("seq {}", action.seq));
         return None;
     }
-    if let Err(e) = corral_sim::validate_action(space, &action.payload) {
+    let (applied, clipped) = corral_sim::clip_action(space, &action.payload);
+    if let Err(e) = corral_sim::validate_action(space, &applied) {
         rejections.note(sid, "invalid", &e.to_string());
         return None;
+    }
+    if clipped {
+        rejections.note_clipped(sid, &format!("seq {}", action.seq));
     }
     *last_seq = Some(action.seq);
     Some(Current {
         action,
+        applied,
         received_ns: received.received_ns,
     })
 }
@@ -447,6 +496,35 @@ async fn run_episode(
     let mut steps: Vec<Step> = Vec::with_capacity(spec.max_steps as usize);
     let mut end_session = false;
     let mut observed = start;
+    // Whether the task's success condition held after the last step taken.
+    let mut last_success = false;
+    // The recorded episode, once it ends. `EpisodeEnded` is announced by the caller once the
+    // episode is in the spool.
+    let finish = |steps: Vec<Step>, success: bool, outcome: EpisodeOutcome| {
+        let meta = EpisodeMeta {
+            episode_id: episode_id.clone(),
+            task_id: a.task_id.clone(),
+            operator_id: a.operator_id.clone(),
+            proficiency: ctx.open.proficiency.clone(),
+            embodiment: spec.embodiment.clone(),
+            instruction: spec.instruction.clone(),
+            control_rate_hz: a.control_rate_hz,
+            seed,
+            success,
+            outcome,
+            length: steps.len() as u32,
+            started_at_ns,
+            ended_at_ns: unix_now_ns(),
+            session_id: sid.to_string(),
+            worker_id: ctx.worker_id.clone(),
+            software_version: corral_wire::SOFTWARE_VERSION.to_string(),
+            joint_names: spec.joint_names.clone(),
+            action_space: spec.action_space.clone(),
+            env_config: config_json.clone(),
+            lockstep: a.lockstep,
+        };
+        Box::new(EpisodeRecord { meta, steps })
+    };
     loop {
         // Wait for what triggers the next step: the clock, or (lockstep) a fresh action.
         let wake = tokio::select! {
@@ -528,6 +606,24 @@ async fn run_episode(
                         end_session = true;
                         reply(request, Message::Ack).await;
                     }
+                    Ok(ControlCommand::EndEpisode) if steps.is_empty() => {
+                        reply(
+                            request,
+                            refused("the episode has no step yet; discard it instead"),
+                        )
+                        .await;
+                    }
+                    Ok(ControlCommand::EndEpisode) => {
+                        reply(request, Message::Ack).await;
+                        // The task's verdict at the last step taken.
+                        let outcome = if last_success {
+                            EpisodeOutcome::Success
+                        } else {
+                            EpisodeOutcome::Failure
+                        };
+                        let record = finish(steps, last_success, outcome);
+                        return Ok((EpisodeEnd::Finished(record), end_session));
+                    }
                     Ok(ControlCommand::StartEpisode) => {
                         reply(request, refused("an episode is already running")).await;
                     }
@@ -570,7 +666,7 @@ async fn run_episode(
 
         // One control step.
         let before = observed;
-        let result = env.step(current.as_ref().map(|c| &c.action.payload))?;
+        let result = env.step(current.as_ref().map(|c| &c.applied))?;
         let wall = unix_now_ns();
         let next_frames = render(env);
         let done = result.terminated || result.truncated;
@@ -612,6 +708,7 @@ async fn run_episode(
             objects: before.objects,
         });
         observed = result.observed;
+        last_success = result.success;
         if done {
             let outcome = if result.success {
                 EpisodeOutcome::Success
@@ -620,32 +717,8 @@ async fn run_episode(
             } else {
                 EpisodeOutcome::Truncated
             };
-            let length = steps.len() as u32;
-            let meta = EpisodeMeta {
-                episode_id: episode_id.clone(),
-                task_id: a.task_id.clone(),
-                operator_id: a.operator_id.clone(),
-                proficiency: ctx.open.proficiency.clone(),
-                embodiment: spec.embodiment.clone(),
-                instruction: spec.instruction.clone(),
-                control_rate_hz: a.control_rate_hz,
-                seed,
-                success: result.success,
-                outcome,
-                length,
-                started_at_ns,
-                ended_at_ns: unix_now_ns(),
-                session_id: sid.to_string(),
-                worker_id: ctx.worker_id.clone(),
-                software_version: corral_wire::SOFTWARE_VERSION.to_string(),
-                joint_names: spec.joint_names.clone(),
-                action_space: spec.action_space.clone(),
-                env_config: config_json.clone(),
-                lockstep: a.lockstep,
-            };
-            // `EpisodeEnded` is announced by the caller once the episode is in the spool.
             return Ok((
-                EpisodeEnd::Finished(Box::new(EpisodeRecord { meta, steps })),
+                EpisodeEnd::Finished(finish(steps, result.success, outcome)),
                 end_session,
             ));
         }
@@ -667,4 +740,135 @@ pub(crate) fn env_config(
         embodiment: open.assignment.embodiment.clone(),
         options: corral_sim::EnvOptions::from_json(&open.env_options)?,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use corral_wire::record::{ActionKind, ActionSpace};
+
+    fn space() -> ActionSpace {
+        ActionSpace {
+            kind: ActionKind::JointEfforts,
+            low: vec![-2.0],
+            high: vec![2.0],
+            names: vec!["hinge".into()],
+        }
+    }
+
+    fn received(seq: u64, episode_id: &str, torque: f64) -> Received {
+        Received {
+            key: keys::session_action("s1"),
+            message: Message::Action(Action {
+                session_id: "s1".into(),
+                episode_id: episode_id.into(),
+                operator_id: "alice".into(),
+                seq,
+                sent_at_ns: 1,
+                payload: ActionPayload::JointEfforts(vec![torque]),
+            }),
+            received_ns: 2,
+        }
+    }
+
+    /// The control loop steps physics only with what `accept` returns, so an action it turns
+    /// down never reaches physics.
+    #[test]
+    fn stale_and_reordered_sequence_numbers_are_rejected() {
+        let (mut last, mut rej) = (None, Rejections::default());
+        let mut take = |seq: u64, torque: f64| {
+            accept(
+                received(seq, "s1-e000", torque),
+                "s1",
+                "s1-e000",
+                &space(),
+                &mut last,
+                &mut rej,
+            )
+            .map(|c| (c.action.seq, c.applied))
+        };
+        assert_eq!(
+            take(5, 0.5),
+            Some((5, ActionPayload::JointEfforts(vec![0.5])))
+        );
+        assert_eq!(take(5, 1.0), None, "a duplicate seq is stale");
+        assert_eq!(
+            take(3, 1.0),
+            None,
+            "an older seq arriving late is reordered"
+        );
+        assert_eq!(take(0, 1.0), None);
+        assert_eq!(
+            take(9, -0.5),
+            Some((9, ActionPayload::JointEfforts(vec![-0.5])))
+        );
+        assert_eq!(take(6, 1.0), None, "after 9, 6..=9 are all stale");
+        assert_eq!(take(9, 1.0), None);
+        let _ = take; // ends the closure's borrows
+        assert_eq!(
+            last,
+            Some(9),
+            "rejected actions never become the last applied"
+        );
+        assert_eq!(rej.stale, 5);
+        assert_eq!(rej.rejected(), 5);
+        assert_eq!(rej.clipped, 0);
+    }
+
+    #[test]
+    fn out_of_bounds_is_clipped_and_non_finite_rejected() {
+        let (mut last, mut rej) = (None, Rejections::default());
+        let c = accept(
+            received(1, "s1-e000", 7.5),
+            "s1",
+            "s1-e000",
+            &space(),
+            &mut last,
+            &mut rej,
+        )
+        .unwrap();
+        // Recorded as sent, applied clipped.
+        assert_eq!(c.action.payload, ActionPayload::JointEfforts(vec![7.5]));
+        assert_eq!(c.applied, ActionPayload::JointEfforts(vec![2.0]));
+        assert_eq!((rej.clipped, rej.rejected()), (1, 0));
+        // NaN is rejected, and its seq is not consumed: the next action may reuse it.
+        for bad in [f64::NAN, f64::INFINITY] {
+            assert!(
+                accept(
+                    received(2, "s1-e000", bad),
+                    "s1",
+                    "s1-e000",
+                    &space(),
+                    &mut last,
+                    &mut rej
+                )
+                .is_none()
+            );
+        }
+        assert_eq!((rej.invalid, last), (2, Some(1)));
+        // Another episode's action is rejected too.
+        assert!(
+            accept(
+                received(3, "s1-e001", 0.0),
+                "s1",
+                "s1-e000",
+                &space(),
+                &mut last,
+                &mut rej
+            )
+            .is_none()
+        );
+        assert_eq!(rej.wrong_episode, 1);
+        let c = accept(
+            received(2, "s1-e000", -1.0),
+            "s1",
+            "s1-e000",
+            &space(),
+            &mut last,
+            &mut rej,
+        )
+        .unwrap();
+        assert_eq!(c.applied, ActionPayload::JointEfforts(vec![-1.0]));
+        assert_eq!((rej.clipped, rej.rejected(), last), (1, 3, Some(2)));
+    }
 }

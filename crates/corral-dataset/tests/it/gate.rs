@@ -185,9 +185,13 @@ fn executed_action_outside_the_embodiments_bounds() {
 }
 
 #[test]
-fn commanded_action_outside_bounds() {
+fn commanded_action_outside_bounds_is_clipped_not_a_defect() {
+    // The worker clips a finite command to the bounds and records what it executed.
     let mut e = clean("s1-e000", 30);
     e.steps[10].action_commanded = Some(ActionPayload::JointEfforts(vec![-2.0001]));
+    assert!(check_episode(&e, &GateConfig::default()).passed());
+    // What the actuators got must be within the bounds.
+    e.steps[10].action_executed = vec![-2.0001];
     flags_exactly(&e, Defect::ActionOutOfBounds);
 }
 

@@ -7,6 +7,7 @@
 mod fixtures;
 
 mod audit;
+mod augment;
 mod commit;
 mod corrupt;
 mod gate;

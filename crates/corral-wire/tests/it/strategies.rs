@@ -273,6 +273,7 @@ pub fn control_command() -> impl Strategy<Value = ControlCommand> {
         Just(ControlCommand::StartEpisode),
         Just(ControlCommand::Discard),
         Just(ControlCommand::EndSession),
+        Just(ControlCommand::EndEpisode),
     ]
 }
 
