@@ -5,7 +5,7 @@ compares it with the source dataset read independently with the PyPI `mcap` pack
 
 Usage (lerobot is heavy: it pulls torch; install it once in a virtual environment):
     python3 -m venv /tmp/lerobot-venv && /tmp/lerobot-venv/bin/pip install lerobot mcap
-    HF_HUB_OFFLINE=1 /tmp/lerobot-venv/bin/python tests/check_lerobot.py OUT --source DATASET \
+    /tmp/lerobot-venv/bin/python tests/check_lerobot.py OUT --source DATASET \
         [--embodiment NAME]
 
 Checks: `LeRobotDataset(repo_id, root=OUT)` loads; its number of episodes and frames equal the

@@ -86,8 +86,12 @@ def state_vector(step):
 
 
 def object_vector(step):
+    """Task objects' poses; distractors (`distractor-<i>`, their number varies per episode) are
+    not exported."""
     v = []
     for o in step.get("objects", []):
+        if o.get("name", "").startswith("distractor-"):
+            continue
         v += [_float(x) for x in o["pose"]["position"]] + [_float(x) for x in o["pose"]["orientation"]]
     return v
 

@@ -220,7 +220,14 @@ impl Layout {
         if has_gripper {
             state_names.extend(["gripper.width_m", "gripper.force_n"].map(String::from));
         }
-        let objects: Vec<String> = first.objects.iter().map(|o| o.name.clone()).collect();
+        // Task objects only: distractors (`distractor-<i>`) vary in number from episode to
+        // episode (randomisation), and a LeRobot feature has one fixed shape.
+        let objects: Vec<String> = first
+            .objects
+            .iter()
+            .filter(|o| !is_distractor(&o.name))
+            .map(|o| o.name.clone())
+            .collect();
         let object_names = objects
             .iter()
             .flat_map(|o| ["x", "y", "z", "qx", "qy", "qz", "qw"].map(|c| format!("{o}.{c}")))
@@ -332,16 +339,20 @@ impl Layout {
                     self.state_names.len()
                 )));
             }
-            if step.objects.len() != self.objects.len()
-                || step
-                    .objects
+            let task_objects: Vec<_> = step
+                .objects
+                .iter()
+                .filter(|o| !is_distractor(&o.name))
+                .collect();
+            if task_objects.len() != self.objects.len()
+                || task_objects
                     .iter()
                     .zip(&self.objects)
                     .any(|(o, n)| o.name != *n)
             {
-                return Err(at("its objects differ from the first step's"));
+                return Err(at("its task objects differ from the first episode's"));
             }
-            for o in &step.objects {
+            for o in task_objects {
                 frames.objects.extend(o.pose.position);
                 frames.objects.extend(o.pose.orientation);
             }
@@ -508,6 +519,11 @@ pub fn by_embodiment_and_task(
             .push(m.clone());
     }
     groups
+}
+
+/// Distractor objects of the randomised scene (`distractor-<i>`): left out of the export.
+fn is_distractor(name: &str) -> bool {
+    name.starts_with("distractor-")
 }
 
 #[cfg(test)]
