@@ -128,7 +128,6 @@ async fn keys_drive_a_recorded_episode_and_release_stops_motion() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "known bug: after a discard the driver does not start the take again (the test times out waiting for the second take)"]
 async fn discard_records_the_take_again_and_quit_leaves() {
     let dir = tempfile::tempdir().unwrap();
     let mut stack = LocalStack::start(pendulum_only(dir.path(), 2)).await;
@@ -143,13 +142,26 @@ async fn discard_records_the_take_again_and_quit_leaves() {
         f.hud.phase == Phase::Running && f.hud.step > 3
     })
     .await;
-    let first_id = first.hud.episode_id.clone().unwrap();
+    let first_serial = first.serial;
     tx.send(Input::Command(UiCommand::Discard)).await.unwrap();
+    // The take is recorded again under the same episode index (a discarded take does not
+    // count), so the new take is told apart by the outcome shown and a fresh step count.
     let second = frame_where(&mut frames, "second take running", |f| {
-        f.hud.phase == Phase::Running && f.hud.episode_id.as_deref() != Some(&first_id)
+        f.serial > first_serial
+            && f.hud.phase == Phase::Running
+            && f.hud.last_outcome.as_deref() == Some("discarded")
+            && f.hud.step >= 1
     })
     .await;
-    assert_eq!(second.hud.last_outcome.as_deref(), Some("discarded"));
+    assert_eq!(second.hud.episode_id, first.hud.episode_id);
+    // Swing a little, so the validation gate sees a moving scene and counts the take.
+    tx.send(key("left", true, 1)).await.unwrap();
+    let step = second.hud.step;
+    frame_where(&mut frames, "second take swinging", |f| {
+        f.hud.step > step + 15
+    })
+    .await;
+    tx.send(key("left", false, 2)).await.unwrap();
     tx.send(Input::Command(UiCommand::Next)).await.unwrap();
     frame_where(&mut frames, "second take recorded", |f| {
         f.hud.episodes_recorded == 1
