@@ -46,20 +46,20 @@ import corral_wire as cw  # noqa: E402
 KEY_JOIN = "corral/v1/coordinator/join"
 
 
-def key_action(session_id):
-    return f"corral/v1/session/{session_id}/action"
+def key_action(operator_id, session_id):
+    return f"corral/v1/session/{operator_id}/{session_id}/action"
 
 
-def key_obs(session_id):
-    return f"corral/v1/session/{session_id}/obs"
+def key_obs(operator_id, session_id):
+    return f"corral/v1/session/{operator_id}/{session_id}/obs"
 
 
-def key_event(session_id):
-    return f"corral/v1/session/{session_id}/event"
+def key_event(operator_id, session_id):
+    return f"corral/v1/session/{operator_id}/{session_id}/event"
 
 
-def key_control(session_id):
-    return f"corral/v1/session/{session_id}/control"
+def key_control(operator_id, session_id):
+    return f"corral/v1/session/{operator_id}/{session_id}/control"
 
 
 def key_alive_operator(operator_id):
@@ -253,11 +253,11 @@ class CorralClient:
         self.closed_reason = None
         sid = assignment["session_id"]
         self._subscribers = [
-            self._session.declare_subscriber(key_obs(sid), self._on_observation),
-            self._session.declare_subscriber(key_event(sid), self._on_event),
+            self._session.declare_subscriber(key_obs(self.operator_id, sid), self._on_observation),
+            self._session.declare_subscriber(key_event(self.operator_id, sid), self._on_event),
         ]
         self._publisher = self._session.declare_publisher(
-            key_action(sid),
+            key_action(self.operator_id, sid),
             congestion_control=zenoh.CongestionControl.DROP,
             priority=zenoh.Priority.INTERACTIVE_HIGH,
             express=True,
@@ -298,7 +298,7 @@ class CorralClient:
     def _control(self, command):
         self._require_session()
         sid = self.assignment["session_id"]
-        name, value = self._query(key_control(sid), cw.encode_session_control(sid, self.operator_id, command))
+        name, value = self._query(key_control(self.operator_id, sid), cw.encode_session_control(sid, self.operator_id, command))
         if name == "Ack":
             return
         if name == "Refused":

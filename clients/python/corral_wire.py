@@ -181,7 +181,7 @@ class _Writer:
 
 
 def encode_action(session_id, episode_id, operator_id, seq, sent_at_ns, payload):
-    """`Message::Action`: publish on corral/v1/session/{session_id}/action.
+    """`Message::Action`: publish on corral/v1/session/{operator_id}/{session_id}/action.
 
     `seq` must increase with every action of the session; `sent_at_ns` is the wall clock in
     ns since the Unix epoch; `payload` comes from one of the payload constructors above."""
@@ -213,7 +213,7 @@ def encode_action(session_id, episode_id, operator_id, seq, sent_at_ns, payload)
 
 
 def encode_session_control(session_id, operator_id, command):
-    """`Message::SessionControl`: query corral/v1/session/{session_id}/control.
+    """`Message::SessionControl`: query corral/v1/session/{operator_id}/{session_id}/control.
 
     `command` is "StartEpisode", "Discard", "EndSession" or "EndEpisode" (end the running
     episode now and record it). The reply is Ack or Refused."""
@@ -518,12 +518,12 @@ def _expect(data, want):
 
 
 def decode_observation(data):
-    """An `Observation` from corral/v1/session/{session_id}/obs, as a dict."""
+    """An `Observation` from corral/v1/session/{operator_id}/{session_id}/obs, as a dict."""
     return _expect(data, "Observation")
 
 
 def decode_session_event(data):
-    """A `SessionEvent` from corral/v1/session/{session_id}/event, as a dict whose "kind" is
+    """A `SessionEvent` from corral/v1/session/{operator_id}/{session_id}/event, as a dict whose "kind" is
     `{"type": "EpisodeStarted" | "EpisodeEnded" | "Warning" | "SessionClosed" | "Reassigned" |
     "Limits", ...fields}`. "Reassigned" carries the new session's "assignment" (the shape of
     `decode_join_reply`'s "value"); "Limits" carries "ends_at_ns" and "grace_s"."""

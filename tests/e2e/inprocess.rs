@@ -28,7 +28,10 @@ async fn malformed_bytes_everywhere_are_dropped_and_collection_goes_on() {
     let client = Bus::open(&stack.client()).await.unwrap();
     // Garbage on every key a role listens on: puts and queries.
     let junk: [&[u8]; 4] = [b"", b"\x01", b"\x01\x00\xff\xff\xff\xff", &[0xAB; 300]];
-    for key in [keys::session_action("s-any"), keys::session_event("s-any")] {
+    for key in [
+        keys::session_action("alice", "s-any"),
+        keys::session_event("alice", "s-any"),
+    ] {
         let p = client.publisher(&key, Qos::Reliable).await.unwrap();
         for j in junk {
             p.put_bytes(j.to_vec()).await.unwrap();
@@ -138,15 +141,15 @@ async fn invalid_and_stale_actions_never_reach_physics() {
     };
     let sid = a.session_id.clone();
     let mut obs = bus
-        .subscribe_latest(&keys::session_obs(&sid))
+        .subscribe_latest(&keys::session_obs("alice", &sid))
         .await
         .unwrap();
     let mut events = bus
-        .subscribe_queue(&keys::session_event(&sid), 64)
+        .subscribe_queue(&keys::session_event("alice", &sid), 64)
         .await
         .unwrap();
     let actions = bus
-        .publisher(&keys::session_action(&sid), Qos::Teleop)
+        .publisher(&keys::session_action("alice", &sid), Qos::Teleop)
         .await
         .unwrap();
     let control = Message::SessionControl(SessionControl {
@@ -155,7 +158,7 @@ async fn invalid_and_stale_actions_never_reach_physics() {
         command: ControlCommand::StartEpisode,
     });
     assert_eq!(
-        bus.query(&keys::session_control(&sid), &control, t)
+        bus.query(&keys::session_control("alice", &sid), &control, t)
             .await
             .unwrap(),
         Message::Ack
@@ -258,7 +261,7 @@ async fn invalid_and_stale_actions_never_reach_physics() {
         command: ControlCommand::Discard,
     });
     assert_eq!(
-        bus.query(&keys::session_control(&sid), &discard, t)
+        bus.query(&keys::session_control("alice", &sid), &discard, t)
             .await
             .unwrap(),
         Message::Ack
@@ -327,7 +330,7 @@ async fn the_worker_enforces_session_time_limits_itself() {
     //    episode with no actions would run 10 s; the limit is 1.2 s + 0.6 s grace.
     let sid = "limit-test-1";
     let mut events = bus
-        .subscribe_queue(&keys::session_event(sid), 64)
+        .subscribe_queue(&keys::session_event("alice", sid), 64)
         .await
         .unwrap();
     let r = bus
@@ -342,7 +345,7 @@ async fn the_worker_enforces_session_time_limits_itself() {
         "{r:?}"
     );
     assert_eq!(
-        bus.query(&keys::session_control(sid), &start(sid), t)
+        bus.query(&keys::session_control("alice", sid), &start(sid), t)
             .await
             .unwrap(),
         Message::Ack
@@ -397,7 +400,7 @@ async fn the_worker_enforces_session_time_limits_itself() {
     // The session is gone: its control key no longer answers.
     assert!(
         bus.query(
-            &keys::session_control(sid),
+            &keys::session_control("alice", sid),
             &start(sid),
             std::time::Duration::from_millis(500)
         )
@@ -408,7 +411,7 @@ async fn the_worker_enforces_session_time_limits_itself() {
     // 2. After the limit, no new episode starts.
     let sid = "limit-test-2";
     let mut events = bus
-        .subscribe_queue(&keys::session_event(sid), 64)
+        .subscribe_queue(&keys::session_event("alice", sid), 64)
         .await
         .unwrap();
     let r = bus

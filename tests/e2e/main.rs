@@ -20,4 +20,5 @@ mod kill9;
 mod multiprocess;
 mod python_client;
 mod replay;
+mod security;
 mod terminal;

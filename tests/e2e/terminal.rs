@@ -127,7 +127,6 @@ fn hud_episode(pane: &str) -> Option<String> {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "not passing yet: the HUD, start, `a` and `next` work, but the later `d` presses never show as clockwise torque in the recorded episode"]
 async fn a_person_at_the_terminal_records_a_tagged_episode() {
     let tmp = tempfile::tempdir().unwrap();
     let data = tmp.path().join("data");
@@ -203,7 +202,9 @@ async fn a_person_at_the_terminal_records_a_tagged_episode() {
     assert_eq!(meta.operator_id, "alice");
     assert_eq!(meta.task_id, "pendulum-swingup");
     assert!(meta.length >= 20, "{} steps", meta.length);
-    // The keys reached the robot: both torque directions were commanded.
+    // The keys reached the robot: both torque directions were commanded. (`d` comes after the
+    // hold window of the tapped `a` has run out: a terminal without key releases must not keep
+    // a tapped key held.)
     let record = reader.read_episode(&episode).unwrap();
     let efforts: Vec<f64> = record
         .steps
@@ -213,8 +214,17 @@ async fn a_person_at_the_terminal_records_a_tagged_episode() {
             _ => None,
         })
         .collect();
-    assert!(efforts.iter().any(|&u| u > 0.5), "{efforts:?}");
-    assert!(efforts.iter().any(|&u| u < -0.5), "{efforts:?}");
+    let t0 = record.steps.first().map_or(0, |s| s.times.worker_wall_ns);
+    let timeline: Vec<(u64, Option<u64>)> = record
+        .steps
+        .iter()
+        .map(|s| ((s.times.worker_wall_ns - t0) / 1_000_000, s.action_seq))
+        .collect();
+    assert!(efforts.iter().any(|&u| u > 0.5), "{efforts:?} {timeline:?}");
+    assert!(
+        efforts.iter().any(|&u| u < -0.5),
+        "{efforts:?} {timeline:?}"
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
 
 use crate::BusError;
+use crate::security::{TlsConfig, access_control};
 
 /// Zenoh's three modes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -44,6 +45,11 @@ pub struct BusConfig {
     /// A full Zenoh JSON5 configuration file (TLS, access control, …). The fields above are
     /// applied on top of it.
     pub zenoh_config: Option<PathBuf>,
+    /// Mutual TLS: this role's certificate and the authority's (use `tls/…` endpoints).
+    pub tls: Option<TlsConfig>,
+    /// Routers only: enforce corral's access-control policy for these operator ids (every
+    /// link must then present a certificate: see [`crate::security`]). `None`: no filtering.
+    pub access_control: Option<Vec<String>>,
 }
 
 impl BusConfig {
@@ -98,6 +104,40 @@ impl BusConfig {
         // roles can start in any order.
         set(&mut config, "connect/timeout_ms", "-1".to_string())?;
         set(&mut config, "connect/exit_on_failure", "false".to_string())?;
+        if let Some(tls) = &self.tls {
+            // Routers and peers accept links too, and then demand a certificate (mTLS).
+            for (key, value) in tls.zenoh_settings(self.mode != Mode::Client)? {
+                set(&mut config, &key, value.to_string())?;
+            }
+        }
+        if let Some(operators) = &self.access_control {
+            if self.mode != Mode::Router {
+                return Err(BusError::Config {
+                    what: "access_control".into(),
+                    detail: "only a router enforces access control".into(),
+                });
+            }
+            if self.tls.is_none() {
+                return Err(BusError::Config {
+                    what: "access_control".into(),
+                    detail: "access control matches links by their certificate: set tls too".into(),
+                });
+            }
+            if let Some(plain) = self.listen.iter().find(|e| !e.starts_with("tls/")) {
+                return Err(BusError::Config {
+                    what: "access_control".into(),
+                    detail: format!(
+                        "listen endpoint `{plain}` is not tls/…: a link without a certificate \
+                         would bypass the identities access control relies on"
+                    ),
+                });
+            }
+            set(
+                &mut config,
+                "access_control",
+                access_control(operators)?.to_string(),
+            )?;
+        }
         Ok(config)
     }
 }

@@ -39,28 +39,31 @@ pub fn alive_operator(operator_id: &str) -> String {
     format!("{ROOT}/alive/operator/{operator_id}")
 }
 
+// A session's keys carry its operator's id before the session id, so a router's access control
+// can confine each operator to `corral/v1/session/<operator>/**` (see `security`).
+
 /// Put: operator → worker, `Action` (latest wins).
-pub fn session_action(session_id: &str) -> String {
-    format!("{ROOT}/session/{session_id}/action")
+pub fn session_action(operator_id: &str, session_id: &str) -> String {
+    format!("{ROOT}/session/{operator_id}/{session_id}/action")
 }
 
 /// Put: worker → operator, `Observation` (latest wins).
-pub fn session_obs(session_id: &str) -> String {
-    format!("{ROOT}/session/{session_id}/obs")
+pub fn session_obs(operator_id: &str, session_id: &str) -> String {
+    format!("{ROOT}/session/{operator_id}/{session_id}/obs")
 }
 
 /// Query: operator → worker, `SessionControl` → `Ack` / `Refused`.
-pub fn session_control(session_id: &str) -> String {
-    format!("{ROOT}/session/{session_id}/control")
+pub fn session_control(operator_id: &str, session_id: &str) -> String {
+    format!("{ROOT}/session/{operator_id}/{session_id}/control")
 }
 
 /// Put: worker → operator and coordinator, `SessionEvent` (never dropped).
-pub fn session_event(session_id: &str) -> String {
-    format!("{ROOT}/session/{session_id}/event")
+pub fn session_event(operator_id: &str, session_id: &str) -> String {
+    format!("{ROOT}/session/{operator_id}/{session_id}/event")
 }
 
 /// Key expression matching the events of every session (the coordinator's view).
-pub const ALL_SESSION_EVENTS: &str = "corral/v1/session/*/event";
+pub const ALL_SESSION_EVENTS: &str = "corral/v1/session/*/*/event";
 
 /// The last chunk of a key, e.g. the worker id of `corral/v1/alive/worker/w1`.
 pub fn last_chunk(key: &str) -> &str {
@@ -82,7 +85,11 @@ mod tests {
 
     #[test]
     fn keys_are_under_the_root_and_ids_are_checked() {
-        assert_eq!(session_action("s1"), "corral/v1/session/s1/action");
+        assert_eq!(
+            session_action("alice", "s1"),
+            "corral/v1/session/alice/s1/action"
+        );
+        assert_eq!(session_event("bob", "s2"), "corral/v1/session/bob/s2/event");
         assert_eq!(last_chunk(&alive_worker("w-3")), "w-3");
         assert!(is_valid_id("alice_01.b"));
         assert!(!is_valid_id("a/b"));

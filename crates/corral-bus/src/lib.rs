@@ -10,7 +10,7 @@
 //! # async fn demo() -> Result<(), corral_bus::BusError> {
 //! use corral_bus::{Bus, BusConfig, Qos, keys};
 //! let bus = Bus::open(&BusConfig::client(vec!["tcp/127.0.0.1:7447".into()])).await?;
-//! let events = bus.publisher(&keys::session_event("s1"), Qos::Reliable).await?;
+//! let events = bus.publisher(&keys::session_event("alice", "s1"), Qos::Reliable).await?;
 //! # Ok(()) }
 //! ```
 //!
@@ -20,6 +20,7 @@ pub mod bench;
 mod config;
 mod error;
 pub mod keys;
+pub mod security;
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -34,6 +35,7 @@ use zenoh::sample::SampleKind;
 
 pub use config::{BusConfig, Mode, free_tcp_endpoint};
 pub use error::BusError;
+pub use security::TlsConfig;
 
 /// How a publisher treats its traffic.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -24,6 +24,8 @@ pub struct Cli {
 }
 
 #[derive(Debug, Subcommand)]
+// Parsed once per run: the size of the largest variant costs nothing worth boxing for.
+#[allow(clippy::large_enum_variant)]
 pub enum Command {
     /// Run everything on this machine: router, coordinator, workers, archiver and scripted
     /// operators on loopback; collect; print a summary.
@@ -53,6 +55,10 @@ pub enum Command {
     Bc(crate::bc_cmd::BcCommand),
     /// The web teleop page: operators open http://GATEWAY:8090/ in a browser and drive.
     Gateway(crate::gateway_cmd::GatewayArgs),
+    /// Several scripted operators in one process (ID=TOKEN each), e.g. a container of bots.
+    Bots(crate::bots_cmd::BotsArgs),
+    /// Check that a role is up (container health checks): exit 0 if healthy.
+    Health(crate::health_cmd::HealthArgs),
 }
 
 /// How a role joins the bus; every flag overrides the config file's `[bus]`.
@@ -73,6 +79,14 @@ pub struct BusArgs {
     /// A full Zenoh JSON5 config file (TLS, access control); the flags above apply on top.
     #[arg(long)]
     pub zenoh_config: Option<PathBuf>,
+    /// Mutual TLS: the directory of certificates (ca.pem, <identity>.pem, <identity>-key.pem,
+    /// made by deploy/tls/gen-certs.sh). Use tls/… endpoints with it.
+    #[arg(long)]
+    pub tls_dir: Option<PathBuf>,
+    /// This role's identity under --tls-dir: its certificate's common name. Default: the role
+    /// (router, coordinator, worker, archiver, gateway) or the operator id.
+    #[arg(long)]
+    pub identity: Option<String>,
 }
 
 #[derive(Debug, Args)]
@@ -116,6 +130,15 @@ pub struct UpArgs {
 pub struct RouterArgs {
     #[command(flatten)]
     pub bus: BusArgs,
+    /// Enforce corral's access control (needs --tls-dir and tls/ endpoints): each operator of
+    /// the config file's registry may use only its own sessions' keys, and only the
+    /// coordinator and the archiver may hold their roles.
+    #[arg(long)]
+    pub access_control: bool,
+    /// Another operator id to admit under --access-control (repeatable), besides the
+    /// registry's.
+    #[arg(long = "acl-operator")]
+    pub acl_operators: Vec<String>,
 }
 
 #[derive(Debug, Args)]

@@ -112,13 +112,36 @@ fn parse_mode(s: &str) -> anyhow::Result<Mode> {
     })
 }
 
-/// Flags over file over `default`.
-pub(crate) fn bus(
+/// Flags over file over `default`, for a role whose TLS identity defaults to `identity` (its
+/// name, or the operator id; empty: `--identity` is required under TLS).
+pub(crate) fn bus_as(
     args: &BusArgs,
     file: &FileConfig,
     default: BusConfig,
+    identity: &str,
 ) -> anyhow::Result<BusConfig> {
     let mut cfg = file.bus.clone().unwrap_or(default);
+    if let Some(tls) = &mut cfg.tls {
+        tls.dir = file.resolve(&tls.dir);
+    }
+    if let Some(dir) = &args.tls_dir {
+        cfg.tls = Some(corral_bus::TlsConfig {
+            dir: dir.clone(),
+            identity: String::new(),
+        });
+    }
+    if let Some(tls) = &mut cfg.tls {
+        if let Some(id) = &args.identity {
+            tls.identity = id.clone();
+        } else if tls.identity.is_empty() {
+            tls.identity = identity.to_string();
+        }
+        if tls.identity.is_empty() {
+            bail!("TLS is on but this command has no identity: give --identity NAME");
+        }
+    } else if args.identity.is_some() {
+        bail!("--identity names a certificate: give --tls-dir too");
+    }
     if let Some(mode) = &args.mode {
         cfg.mode = parse_mode(mode)?;
     }
@@ -145,21 +168,46 @@ pub(crate) fn client_default() -> BusConfig {
 }
 
 pub fn router_bus(args: &RouterArgs, file: &FileConfig) -> anyhow::Result<BusConfig> {
-    let mut cfg = bus(
+    let mut cfg = bus_as(
         &args.bus,
         file,
         BusConfig::router(vec![DEFAULT_ROUTER_LISTEN.into()]),
+        "router",
     )?;
     cfg.mode = Mode::Router;
+    // A shared `[bus]` written for the other roles (mode client or peer) says where *they*
+    // find the router: the router must not dial that itself. Its own mesh links come from
+    // --connect, or from a `[bus]` whose mode is router.
+    if args.bus.connect.is_empty() && file.bus.as_ref().is_some_and(|b| b.mode != Mode::Router) {
+        cfg.connect.clear();
+    }
     if cfg.listen.is_empty() {
         cfg.listen = vec![DEFAULT_ROUTER_LISTEN.into()];
+    }
+    if args.access_control || !args.acl_operators.is_empty() {
+        let mut operators: Vec<String> = file
+            .coordinator
+            .operators
+            .iter()
+            .map(|o| o.id.clone())
+            .collect();
+        operators.extend(args.acl_operators.iter().cloned());
+        if operators.is_empty() {
+            bail!(
+                "--access-control admits no operator: the config file's registry is empty and \
+                 no --acl-operator was given"
+            );
+        }
+        cfg.access_control = Some(operators);
+        cfg.to_zenoh()
+            .context("while configuring the router's access control")?;
     }
     Ok(cfg)
 }
 
 impl FileConfig {
     /// `path` as written in the file: relative paths are relative to the file.
-    fn resolve(&self, path: &Path) -> PathBuf {
+    pub(crate) fn resolve(&self, path: &Path) -> PathBuf {
         match &self.dir {
             Some(dir) if path.is_relative() => dir.join(path),
             _ => path.to_path_buf(),
@@ -184,7 +232,7 @@ pub fn coordinator(args: &CoordinatorArgs, file: &FileConfig) -> anyhow::Result<
         ),
     };
     let mut cfg = CoordinatorConfig::new(
-        bus(&args.bus, file, client_default())?,
+        bus_as(&args.bus, file, client_default(), "coordinator")?,
         c.operators.clone(),
         plan,
     );
@@ -202,7 +250,8 @@ pub fn worker(args: &WorkerArgs, file: &FileConfig) -> anyhow::Result<corral_wor
         Some(id) => id,
         None => host_name().context("no --id given and the host name is unknown")?,
     };
-    let mut cfg = corral_worker::WorkerConfig::new(&id, bus(&args.bus, file, client_default())?);
+    let mut cfg =
+        corral_worker::WorkerConfig::new(&id, bus_as(&args.bus, file, client_default(), "worker")?);
     if let Some(c) = args.capacity.or(file.worker.capacity) {
         cfg.capacity = c;
     }
@@ -247,8 +296,10 @@ pub fn archiver(
         .clone()
         .or_else(|| file.archiver.out.clone())
         .unwrap_or_else(|| PathBuf::from("data"));
-    let mut cfg =
-        corral_archiver::ArchiverConfig::new(bus(&args.bus, file, client_default())?, out);
+    let mut cfg = corral_archiver::ArchiverConfig::new(
+        bus_as(&args.bus, file, client_default(), "archiver")?,
+        out,
+    );
     if let Some(max) = file.archiver.shard_max_bytes {
         cfg.writer.shard_max_bytes = max;
     }
@@ -267,8 +318,11 @@ pub fn bot(args: &TeleopArgs, file: &FileConfig) -> anyhow::Result<corral_teleop
     let Some(token) = args.token.clone().or_else(|| t.token.clone()) else {
         bail!("a token is required: --token, CORRAL_TOKEN or [teleop] token");
     };
-    let mut cfg =
-        corral_teleop::BotConfig::new(&operator, &token, bus(&args.bus, file, client_default())?);
+    let mut cfg = corral_teleop::BotConfig::new(
+        &operator,
+        &token,
+        bus_as(&args.bus, file, client_default(), &operator)?,
+    );
     cfg.profile = operator_profile(args, t.skill)?;
     cfg.episodes = args.episodes;
     Ok(cfg)
@@ -403,6 +457,63 @@ mod tests {
     }
 
     #[test]
+    fn a_router_with_access_control_admits_the_registry_and_keeps_its_own_links() {
+        let dir = tempfile::tempdir().unwrap();
+        let certs = dir.path().join("certs");
+        std::fs::create_dir(&certs).unwrap();
+        for f in [
+            "ca.pem",
+            "router.pem",
+            "router-key.pem",
+            "worker.pem",
+            "worker-key.pem",
+        ] {
+            std::fs::write(certs.join(f), "").unwrap();
+        }
+        let path = dir.path().join("c.toml");
+        std::fs::write(
+            &path,
+            "[bus]\nmode = \"client\"\nconnect = [\"tls/10.0.0.1:7447\"]\n\
+             [bus.tls]\ndir = \"certs\"\n\
+             [[coordinator.operators]]\nid = \"alice\"\ntoken = \"a\"\n\
+             [[coordinator.operators]]\nid = \"bob\"\ntoken = \"b\"\n",
+        )
+        .unwrap();
+        let file = FileConfig::load(Some(&path)).unwrap();
+        let mut args = RouterArgs {
+            bus: BusArgs {
+                listen: vec!["tls/0.0.0.0:7447".into()],
+                ..BusArgs::default()
+            },
+            access_control: true,
+            acl_operators: vec!["dave".into()],
+        };
+        let cfg = router_bus(&args, &file).unwrap();
+        // The shared [bus] tells clients where the router is: the router does not dial it.
+        assert!(cfg.connect.is_empty(), "{:?}", cfg.connect);
+        let tls = cfg.tls.as_ref().unwrap();
+        assert_eq!(
+            (tls.dir.as_path(), tls.identity.as_str()),
+            (certs.as_path(), "router")
+        );
+        assert_eq!(
+            cfg.access_control.as_deref(),
+            Some(&["alice".to_string(), "bob".into(), "dave".into()][..])
+        );
+        // The file's relative tls dir, a role's default identity.
+        let worker = bus_as(&BusArgs::default(), &file, client_default(), "worker").unwrap();
+        assert_eq!(worker.tls.unwrap().identity, "worker");
+        assert!(
+            bus_as(&BusArgs::default(), &file, client_default(), "").is_err(),
+            "no identity"
+        );
+        // A plain listener would let links without a certificate in.
+        args.bus.listen = vec!["tcp/0.0.0.0:7447".into()];
+        let err = format!("{:#}", router_bus(&args, &file).unwrap_err());
+        assert!(err.contains("not tls/"), "{err}");
+    }
+
+    #[test]
     fn an_unknown_key_is_an_error_naming_the_line() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("c.toml");
@@ -421,12 +532,12 @@ mod tests {
             connect: vec!["tcp/127.0.0.1:9999".into()],
             ..BusArgs::default()
         };
-        let cfg = bus(&args, &file, client_default()).unwrap();
+        let cfg = bus_as(&args, &file, client_default(), "").unwrap();
         assert_eq!(cfg.connect, vec!["tcp/127.0.0.1:9999".to_string()]);
         let bad = BusArgs {
             mode: Some("hub".into()),
             ..BusArgs::default()
         };
-        assert!(bus(&bad, &file, client_default()).is_err());
+        assert!(bus_as(&bad, &file, client_default(), "").is_err());
     }
 }

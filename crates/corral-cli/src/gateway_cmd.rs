@@ -24,6 +24,12 @@ pub struct GatewayArgs {
     /// A full Zenoh JSON5 config file (TLS, access control); `--connect` applies on top.
     #[arg(long)]
     pub zenoh_config: Option<PathBuf>,
+    /// Mutual TLS to the router: the directory of certificates (see `corral router --help`).
+    #[arg(long)]
+    pub tls_dir: Option<PathBuf>,
+    /// The gateway's identity under --tls-dir. Default: gateway.
+    #[arg(long, default_value = "gateway")]
+    pub identity: String,
     /// Key and gamepad bindings (TOML, the layout of config/teleop.toml). Default: the
     /// built-in bindings.
     #[arg(long)]
@@ -53,6 +59,17 @@ pub fn config(
     }
     if args.zenoh_config.is_some() {
         bus.zenoh_config = args.zenoh_config.clone();
+    }
+    if let Some(dir) = &args.tls_dir {
+        bus.tls = Some(corral_bus::TlsConfig {
+            dir: dir.clone(),
+            identity: args.identity.clone(),
+        });
+    } else if let Some(tls) = &mut bus.tls {
+        tls.dir = file.resolve(&tls.dir);
+        if tls.identity.is_empty() {
+            tls.identity = args.identity.clone();
+        }
     }
     // The gateway's own session never listens: each driver connects to the router.
     bus.listen.clear();

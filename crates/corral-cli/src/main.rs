@@ -11,10 +11,12 @@ mod bench_dataset;
 mod bench_export;
 mod bench_sim;
 mod bench_teleop;
+mod bots_cmd;
 mod config;
 mod dataset_cmd;
 mod export_cmd;
 mod gateway_cmd;
+mod health_cmd;
 mod replay;
 mod status;
 mod teleop_cmd;
@@ -37,6 +39,7 @@ fn main() -> ExitCode {
             | Command::Dataset(_)
             | Command::Status(_)
             | Command::Replay(_)
+            | Command::Health(_)
     );
     let log_file = teleop_cmd::log_file(&cli.command);
     init_logging(cli.verbose, quiet, log_file.as_deref());
@@ -173,6 +176,8 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Replay(args) => replay::run(args),
         Command::Bc(command) => bc_cmd::run(command),
         Command::Gateway(args) => gateway_cmd::run(args, &file).await,
+        Command::Bots(args) => bots_cmd::run(args, &file).await,
+        Command::Health(args) => health_cmd::run(args, &file).await,
     }
 }
 

@@ -62,7 +62,7 @@ fn client_config(args: &TeleopArgs, file: &FileConfig, kind: &str) -> anyhow::Re
     let Some(token) = args.token.clone().or_else(|| t.token.clone()) else {
         bail!("a token is required: --token, CORRAL_TOKEN or [teleop] token");
     };
-    let bus = config::bus(&args.bus, file, config::client_default())?;
+    let bus = config::bus_as(&args.bus, file, config::client_default(), &operator)?;
     let mut cfg = ClientConfig::new(&operator, &token, kind, bus);
     cfg.latency_warning = Duration::from_millis(args.latency_warning_ms);
     cfg.auto_start = args.auto_start;

@@ -457,7 +457,10 @@ async fn reassign(
         kind,
     });
     match bus
-        .publisher(&keys::session_event(&lost.session_id), Qos::Reliable)
+        .publisher(
+            &keys::session_event(&lost.operator_id, &lost.session_id),
+            Qos::Reliable,
+        )
         .await
     {
         Ok(p) => {

@@ -60,7 +60,8 @@ function connect(operator, token) {
       showLogin(pending ? "the gateway closed the connection" : shown);
       return;
     }
-    $("connection").textContent = ended ? "session over" : "disconnected";
+    // After an "end" notice its message stays: the close that follows it says nothing more.
+    if (!ended) $("connection").textContent = "disconnected";
     $("again").hidden = false;
     document.body.dataset.state = "closed";
   };

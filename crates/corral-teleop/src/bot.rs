@@ -201,10 +201,14 @@ async fn drive_one_session(
     let sid = &a.session_id;
     // Subscribe before asking for anything, so no event can be missed.
     let mut sb = SessionBus {
-        obs: bus.subscribe_latest(&keys::session_obs(sid)).await?,
-        events: bus.subscribe_queue(&keys::session_event(sid), 256).await?,
+        obs: bus
+            .subscribe_latest(&keys::session_obs(&a.operator_id, sid))
+            .await?,
+        events: bus
+            .subscribe_queue(&keys::session_event(&a.operator_id, sid), 256)
+            .await?,
         actions: bus
-            .publisher(&keys::session_action(sid), Qos::Teleop)
+            .publisher(&keys::session_action(&a.operator_id, sid), Qos::Teleop)
             .await?,
     };
     let mut policy = ScriptedOperator::new(

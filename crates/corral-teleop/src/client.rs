@@ -272,7 +272,11 @@ pub async fn control(
         command: command.clone(),
     });
     match bus
-        .query(&keys::session_control(sid), &message, reply_timeout)
+        .query(
+            &keys::session_control(operator_id, sid),
+            &message,
+            reply_timeout,
+        )
         .await?
     {
         Message::Ack => Ok(()),
@@ -460,7 +464,7 @@ impl Driver {
             let joined = tokio::select! {
                 joined = join(bus, &self.config.operator_id, &self.config.token, &self.config.client,
                               self.config.join_timeout, self.config.reply_timeout) => joined?,
-                quit = wait_quit(inputs) => {
+                quit = wait_quit(inputs, &mut self.release_events) => {
                     if quit { self.quit = true } else { self.inputs_closed = true }
                     continue;
                 }
@@ -497,10 +501,14 @@ impl Driver {
         inputs: &mut mpsc::Receiver<Input>,
     ) -> Result<SessionEnd, TeleopError> {
         let sid = a.session_id.clone();
-        let mut obs: Latest = bus.subscribe_latest(&keys::session_obs(&sid)).await?;
-        let mut events: Queue = bus.subscribe_queue(&keys::session_event(&sid), 256).await?;
+        let mut obs: Latest = bus
+            .subscribe_latest(&keys::session_obs(&a.operator_id, &sid))
+            .await?;
+        let mut events: Queue = bus
+            .subscribe_queue(&keys::session_event(&a.operator_id, &sid), 256)
+            .await?;
         let actions: Publisher = bus
-            .publisher(&keys::session_action(&sid), Qos::Teleop)
+            .publisher(&keys::session_action(&a.operator_id, &sid), Qos::Teleop)
             .await?;
         let mut source = match &self.kind {
             SourceKind::Human(mapping) => {
@@ -1125,12 +1133,16 @@ async fn sleep_until(at: Option<tokio::time::Instant>) {
     }
 }
 
-/// Waits for `Quit` while joining; `true` on quit, `false` if the UI went away.
-async fn wait_quit(inputs: &mut mpsc::Receiver<Input>) -> bool {
+/// Waits for `Quit` while joining; `true` on quit, `false` if the UI went away. What the UI
+/// says about key releases is kept for the session's mapper (dropping it would leave the
+/// mapper assuming releases are reported, and a tapped key held for ever); other inputs mean
+/// nothing before a session.
+async fn wait_quit(inputs: &mut mpsc::Receiver<Input>, release_events: &mut Option<bool>) -> bool {
     loop {
         match inputs.recv().await {
             None => return false,
             Some(Input::Command(UiCommand::Quit)) => return true,
+            Some(Input::ReleaseEvents(available)) => *release_events = Some(available),
             Some(_) => {}
         }
     }

@@ -2256,6 +2256,35 @@ mod tests {
     }
 
     #[test]
+    fn tapped_effort_keys_release_by_their_hold_window() {
+        // The pendulum in a terminal without releases: `a` tapped three times, then `d`.
+        let r = robot("pendulum", ActionKind::JointEfforts);
+        let mut m = mapper(r);
+        m.set_release_events(false);
+        let t0 = Instant::now();
+        let ms = |n: u64| t0 + Duration::from_millis(n);
+        let u = |m: &mut Mapper, t: Instant| match m.action(t) {
+            ActionPayload::JointEfforts(u) => u[0],
+            other => panic!("{other:?}"),
+        };
+        for t in [110, 264, 418] {
+            m.key("a", true, ms(t));
+            assert!(u(&mut m, ms(t + 5)) > 0.0, "a at {t} ms");
+        }
+        assert!(
+            u(&mut m, ms(700)) > 0.0,
+            "within 2.5 × 154 ms of the last tap"
+        );
+        assert_eq!(u(&mut m, ms(900)), 0.0, "a released by its hold window");
+        m.key("d", true, ms(1376));
+        let mut last = 0.0;
+        for t in (1380..1500).step_by(50) {
+            last = u(&mut m, ms(t));
+        }
+        assert!(last < -0.5, "d drives clockwise: {last}");
+    }
+
+    #[test]
     fn commands_are_edge_triggered() {
         let r = robot("ur5", ActionKind::EndEffectorDelta);
         for release_events in [true, false] {

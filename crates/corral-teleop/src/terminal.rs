@@ -9,9 +9,10 @@
 //!   terminal skips frames, it never delays the driver) or the terminal is resized;
 //! - the driver runs on the async runtime.
 //!
-//! Key releases: where the terminal speaks the kitty keyboard protocol, press, repeat and
-//! release are reported and the driver is told so ([`Input::ReleaseEvents`]); elsewhere a held
-//! key is only seen through auto-repeat, and the mapping's hold timeout is the dead-man.
+//! Key releases: the client asks for the kitty keyboard protocol, but a key counts as released
+//! by the mapping's hold timeout (the dead-man over auto-repeat) until the terminal has
+//! actually reported a release; only then is the driver told ([`Input::ReleaseEvents`]).
+//! Terminals that accept the protocol's flags yet never report releases (tmux) stay safe.
 //!
 //! The terminal is restored on every way out: quit, error, a panic on any thread (panic hook),
 //! Ctrl-C (twice: the first asks the driver to end the session), SIGTERM or SIGHUP (an SSH
@@ -93,7 +94,10 @@ pub async fn run_terminal(
     options: TerminalOptions,
 ) -> Result<TerminalReport, TeleopError> {
     let guard = TtyGuard::enter().map_err(TeleopError::Terminal)?;
-    let release_events = guard.release_events;
+    // A terminal may accept the kitty protocol's flags and still never report a release (tmux
+    // does): trusting the claim would keep a tapped key held forever. So keys are released by
+    // their hold window until the first real release arrives (see `input_loop`).
+    let release_events = false;
     let backend = CrosstermBackend::new(BufWriter::with_capacity(1 << 16, io::stdout()));
     let terminal = Terminal::new(backend).map_err(TeleopError::Terminal)?;
 
@@ -123,6 +127,7 @@ pub async fn run_terminal(
         presses: Mutex::new(VecDeque::new()),
         failure: Mutex::new(None),
         last_hud: Mutex::new(Hud::default()),
+        releases_seen: AtomicBool::new(false),
     });
     let input_thread = spawn_thread("teleop-input", {
         let shared = shared.clone();
@@ -173,7 +178,7 @@ pub async fn run_terminal(
     Ok(TerminalReport {
         drive,
         key_to_frame,
-        release_events,
+        release_events: shared.releases_seen.load(Ordering::SeqCst),
         last_hud,
     })
 }
@@ -192,6 +197,8 @@ struct Shared {
     failure: Mutex<Option<io::Error>>,
     /// HUD of the last frame drawn.
     last_hud: Mutex<Hud>,
+    /// A key release has been reported: the terminal really speaks the kitty protocol.
+    releases_seen: AtomicBool,
 }
 
 impl Shared {
@@ -242,6 +249,13 @@ fn input_loop(inputs: &mpsc::Sender<Input>, shared: &Shared) {
         let input = match event {
             Event::Key(key) => match key_action(&key) {
                 Some(KeyAction::Key { key, down }) => {
+                    if !down && !shared.releases_seen.swap(true, Ordering::SeqCst) {
+                        // From now on a key is held until its release, not its hold window.
+                        if inputs.blocking_send(Input::ReleaseEvents(true)).is_err() {
+                            return;
+                        }
+                        shared.redraw.notify_one();
+                    }
                     let id = down.then(|| {
                         next_id += 1;
                         if let Ok(mut p) = shared.presses.lock() {
@@ -290,6 +304,7 @@ fn render_loop(
     let mut recent: VecDeque<Duration> = VecDeque::new();
     loop {
         let frame = frames.borrow_and_update().clone();
+        local.release_events = shared.releases_seen.load(Ordering::SeqCst);
         let drawn_at = Instant::now();
         if let Err(e) = terminal.draw(|f| draw(f, &frame, &local)) {
             shared.fail(e);

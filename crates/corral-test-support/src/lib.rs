@@ -41,6 +41,16 @@ pub fn free_endpoint() -> String {
     corral_bus::free_tcp_endpoint().expect("a free loopback port")
 }
 
+/// A client of `endpoint`, over mutual TLS as `identity` when `tls` holds the certificates.
+fn client_config(endpoint: &str, tls: Option<&Path>, identity: &str) -> BusConfig {
+    let mut config = BusConfig::client(vec![endpoint.to_string()]);
+    config.tls = tls.map(|dir| corral_bus::TlsConfig {
+        dir: dir.to_path_buf(),
+        identity: identity.to_string(),
+    });
+    config
+}
+
 /// What to start.
 #[derive(Debug, Clone)]
 pub struct StackOptions {
@@ -65,6 +75,10 @@ pub struct StackOptions {
     pub workers: Vec<String>,
     /// Sessions per worker.
     pub capacity: u32,
+    /// Mutual TLS and the router's access control: the directory of certificates made by
+    /// `deploy/tls/gen-certs.sh` (`router`, `coordinator`, `archiver`, `worker`, `gateway` and
+    /// the operators). `None`: plain TCP, no filtering.
+    pub tls: Option<PathBuf>,
 }
 
 impl StackOptions {
@@ -88,6 +102,7 @@ impl StackOptions {
             lockstep: true,
             workers: vec!["w1".into()],
             capacity: 4,
+            tls: None,
         }
     }
 }
@@ -97,6 +112,8 @@ impl StackOptions {
 pub struct LocalStack {
     /// The router's endpoint.
     pub endpoint: String,
+    /// The certificates, when the stack runs over mutual TLS with access control.
+    pub tls: Option<PathBuf>,
     router: Bus,
     stop_workers: CancellationToken,
     stop_roles: CancellationToken,
@@ -123,16 +140,32 @@ impl LocalStack {
     /// Starts router, archiver, coordinator and workers; returns once the coordinator knows
     /// every worker.
     pub async fn start(options: StackOptions) -> LocalStack {
-        let endpoint = free_endpoint();
-        let router = Bus::open(&BusConfig::router(vec![endpoint.clone()]))
-            .await
-            .unwrap();
-        let client = BusConfig::client(vec![endpoint.clone()]);
+        let mut endpoint = free_endpoint();
+        let mut router_config = BusConfig::router(vec![endpoint.clone()]);
+        if let Some(dir) = &options.tls {
+            // The certificate names the router `localhost`.
+            endpoint = endpoint.replace("tcp/127.0.0.1:", "tls/localhost:");
+            router_config.listen = vec![endpoint.clone()];
+            router_config.tls = Some(corral_bus::TlsConfig {
+                dir: dir.clone(),
+                identity: "router".into(),
+            });
+            router_config.access_control = Some(
+                options
+                    .operators
+                    .iter()
+                    .map(|(id, _, _)| id.clone())
+                    .collect(),
+            );
+        }
+        let router = Bus::open(&router_config).await.unwrap();
+        let as_role = |identity: &str| client_config(&endpoint, options.tls.as_deref(), identity);
+        let client = as_role("coordinator");
         let stop_workers = CancellationToken::new();
         let stop_roles = CancellationToken::new();
         let stop_archiver = CancellationToken::new();
         let archiver = tokio::spawn(corral_archiver::run(
-            corral_archiver::ArchiverConfig::new(client.clone(), options.out.clone()),
+            corral_archiver::ArchiverConfig::new(as_role("archiver"), options.out.clone()),
             stop_archiver.clone().cancelled_owned(),
         ));
         let (tx, progress) = watch::channel(Progress::default());
@@ -157,7 +190,7 @@ impl LocalStack {
                     .collect(),
             })
         });
-        let mut config = CoordinatorConfig::new(client.clone(), operators, plan);
+        let mut config = CoordinatorConfig::new(client, operators, plan);
         config.episodes_per_session = options.episodes_per_session;
         config.lockstep = options.lockstep;
         config.limits = options.limits;
@@ -171,7 +204,7 @@ impl LocalStack {
             .workers
             .iter()
             .map(|id| {
-                let mut cfg = corral_worker::WorkerConfig::new(id, client.clone());
+                let mut cfg = corral_worker::WorkerConfig::new(id, as_role("worker"));
                 cfg.capacity = options.capacity;
                 tokio::spawn(corral_worker::run(
                     cfg,
@@ -181,6 +214,7 @@ impl LocalStack {
             .collect();
         let mut stack = LocalStack {
             endpoint,
+            tls: options.tls.clone(),
             router,
             stop_workers,
             stop_roles,
@@ -201,9 +235,15 @@ impl LocalStack {
         stack
     }
 
-    /// A client bus config pointing at this stack's router.
+    /// A client bus config pointing at this stack's router. Over TLS it presents the
+    /// `gateway` certificate, which may act for every operator.
     pub fn client(&self) -> BusConfig {
-        BusConfig::client(vec![self.endpoint.clone()])
+        self.client_as("gateway")
+    }
+
+    /// A client bus config presenting `identity`'s certificate (plain TCP without TLS).
+    pub fn client_as(&self, identity: &str) -> BusConfig {
+        client_config(&self.endpoint, self.tls.as_deref(), identity)
     }
 
     /// Waits until at least `n` episodes are committed and counted.

@@ -22,13 +22,13 @@ pub const MAX_MESSAGE_BYTES: usize = 256 * 1024 * 1024;
 /// header; variants are only ever appended, never reordered.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Message {
-    /// Operator → worker, `corral/v1/session/{session}/action`. Variant 0.
+    /// Operator → worker, `corral/v1/session/{operator}/{session}/action`. Variant 0.
     Action(Action),
-    /// Worker → operator, `corral/v1/session/{session}/obs`. Variant 1.
+    /// Worker → operator, `corral/v1/session/{operator}/{session}/obs`. Variant 1.
     Observation(Observation),
-    /// Operator → worker, `corral/v1/session/{session}/control`. Variant 2.
+    /// Operator → worker, `corral/v1/session/{operator}/{session}/control`. Variant 2.
     SessionControl(SessionControl),
-    /// Worker → operator and coordinator, `corral/v1/session/{session}/event`. Variant 3.
+    /// Worker → operator and coordinator, `corral/v1/session/{operator}/{session}/event`. Variant 3.
     SessionEvent(SessionEvent),
     /// Operator → coordinator query, `corral/v1/coordinator/join`. Variant 4.
     Join(Join),

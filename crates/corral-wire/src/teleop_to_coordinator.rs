@@ -43,7 +43,7 @@ pub enum JoinReply {
 /// A session: which task, on which worker, under which limits.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Assignment {
-    /// Session id; the session's keys are `corral/v1/session/{session_id}/…`.
+    /// Session id; the session's keys are `corral/v1/session/{operator_id}/{session_id}/…`.
     pub session_id: String,
     /// Operator the session belongs to.
     pub operator_id: String,

@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-/// One action command. Published on `corral/v1/session/{session_id}/action` with congestion
+/// One action command. Published on `corral/v1/session/{operator_id}/{session_id}/action` with congestion
 /// control Drop and express delivery: a late action is worth less than the next one.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Action {
@@ -78,7 +78,7 @@ impl ActionPayload {
 }
 
 /// Operator's control of its session, published reliably on
-/// `corral/v1/session/{session_id}/control`.
+/// `corral/v1/session/{operator_id}/{session_id}/control`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SessionControl {
     /// Session being controlled.

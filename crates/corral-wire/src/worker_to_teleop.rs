@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::record::{CameraImage, EpisodeOutcome, GripperState, ObjectState, RobotState};
 
-/// What the operator sees after each control tick, on `corral/v1/session/{session_id}/obs`.
+/// What the operator sees after each control tick, on `corral/v1/session/{operator_id}/{session_id}/obs`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Observation {
     /// Session.
@@ -36,7 +36,7 @@ pub struct Observation {
     pub objects: Vec<ObjectState>,
 }
 
-/// Something happened in a session; on `corral/v1/session/{session_id}/event`, reliable.
+/// Something happened in a session; on `corral/v1/session/{operator_id}/{session_id}/event`, reliable.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SessionEvent {
     /// Session.

@@ -152,20 +152,24 @@ pub(crate) struct Prepared {
 /// Builds the simulator and declares the session's keys.
 pub(crate) async fn open(ctx: SessionContext) -> Result<Prepared, WorkerError> {
     let sid = ctx.open.assignment.session_id.clone();
+    let op = ctx.open.assignment.operator_id.clone();
     let env = corral_sim::build_env(&env_config(&ctx.open)?)?;
     let ch = Channels {
         actions: ctx
             .bus
-            .subscribe_latest(&keys::session_action(&sid))
+            .subscribe_latest(&keys::session_action(&op, &sid))
             .await?,
-        control: ctx.bus.queryable(&keys::session_control(&sid), 8).await?,
+        control: ctx
+            .bus
+            .queryable(&keys::session_control(&op, &sid), 8)
+            .await?,
         obs: ctx
             .bus
-            .publisher(&keys::session_obs(&sid), Qos::Teleop)
+            .publisher(&keys::session_obs(&op, &sid), Qos::Teleop)
             .await?,
         events: ctx
             .bus
-            .publisher(&keys::session_event(&sid), Qos::Reliable)
+            .publisher(&keys::session_event(&op, &sid), Qos::Reliable)
             .await?,
     };
     Ok(Prepared { ctx, env, ch })
@@ -758,7 +762,7 @@ mod tests {
 
     fn received(seq: u64, episode_id: &str, torque: f64) -> Received {
         Received {
-            key: keys::session_action("s1"),
+            key: keys::session_action("alice", "s1"),
             message: Message::Action(Action {
                 session_id: "s1".into(),
                 episode_id: episode_id.into(),

@@ -94,7 +94,7 @@ async fn a_dead_workers_session_is_reassigned_within_two_seconds() {
     };
     assert_eq!(a.worker_id, "w1");
     let mut events = client
-        .subscribe_queue(&keys::session_event(&a.session_id), 16)
+        .subscribe_queue(&keys::session_event(&a.operator_id, &a.session_id), 16)
         .await
         .unwrap();
     tokio::time::sleep(Duration::from_millis(200)).await;

@@ -220,7 +220,6 @@ async fn drive_page(client: &Client, url: &str) -> Checked<Shown> {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "not passing yet: after `n` the page never shows the end of the session within 60 s (the WebSocket probe test drives the same flow and passes)"]
 async fn headless_chromium_collects_an_episode_tagged_with_its_operator() {
     let (chromium, driver) = match browser() {
         Ok(found) => found,

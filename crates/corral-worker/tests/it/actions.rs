@@ -70,7 +70,7 @@ impl Operator {
             command,
         });
         self.bus
-            .query(&keys::session_control(SID), &m, T)
+            .query(&keys::session_control("alice", SID), &m, T)
             .await
             .unwrap()
     }
@@ -200,13 +200,16 @@ async fn sequence_numbers_clipping_and_end_episode() {
     );
     let bus = Bus::open(&client).await.unwrap();
     let mut op = Operator {
-        obs: bus.subscribe_latest(&keys::session_obs(SID)).await.unwrap(),
+        obs: bus
+            .subscribe_latest(&keys::session_obs("alice", SID))
+            .await
+            .unwrap(),
         events: bus
-            .subscribe_queue(&keys::session_event(SID), 64)
+            .subscribe_queue(&keys::session_event("alice", SID), 64)
             .await
             .unwrap(),
         actions: bus
-            .publisher(&keys::session_action(SID), Qos::Teleop)
+            .publisher(&keys::session_action("alice", SID), Qos::Teleop)
             .await
             .unwrap(),
         bus,
