@@ -28,6 +28,20 @@ macro_rules! say {
     }};
 }
 
+/// `corral dataset info`: the summary, as text or JSON (`| head` stops it quietly).
+pub fn info(path: &Path, json: bool) -> anyhow::Result<()> {
+    let reader = corral_dataset::DatasetReader::open(path)
+        .with_context(|| format!("while opening {}", path.display()))?;
+    let info = reader.info().context("while reading the dataset")?;
+    if json {
+        let text = serde_json::to_string_pretty(&info).context("while writing the summary")?;
+        say!("{text}");
+    } else {
+        say!("{info}");
+    }
+    Ok(())
+}
+
 #[derive(Debug, Args)]
 pub struct ValidateArgs {
     /// Dataset directory or one shard file.

@@ -149,20 +149,7 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Teleop(args) => teleop_cmd::run(args, &file).await,
-        Command::Dataset(DatasetCommand::Info { path, json }) => {
-            let reader = corral_dataset::DatasetReader::open(&path)
-                .with_context(|| format!("while opening {}", path.display()))?;
-            let info = reader.info().context("while reading the dataset")?;
-            if json {
-                println!(
-                    "{}",
-                    serde_json::to_string_pretty(&info).context("while writing the summary")?
-                );
-            } else {
-                println!("{info}");
-            }
-            Ok(())
-        }
+        Command::Dataset(DatasetCommand::Info { path, json }) => dataset_cmd::info(&path, json),
         Command::Dataset(DatasetCommand::Validate(args)) => dataset_cmd::validate(args, &file),
         Command::Dataset(DatasetCommand::Stats(args)) => dataset_cmd::stats(args),
         Command::Dataset(DatasetCommand::Merge(args)) => dataset_cmd::merge_cmd(args),

@@ -136,16 +136,33 @@ pub async fn run(
         spool,
     ));
     let (done_tx, mut done_rx) = mpsc::channel::<String>(64);
-    let hello_task = tokio::spawn(announce(bus.clone(), config.clone(), cancel.clone()));
+    // The sessions hosted now, for every hello: a coordinator that (re)appears, or sees this
+    // worker again after a link dropped, learns which of its sessions are still open here
+    // (and closes those it has given up on) instead of counting the slots as free.
+    let (hosted_tx, hosted) = tokio::sync::watch::channel(Vec::<String>::new());
+    let hello_task = tokio::spawn(announce(
+        bus.clone(),
+        config.clone(),
+        hosted,
+        cancel.clone(),
+    ));
 
     let mut sessions: HashMap<String, CancellationToken> = HashMap::new();
+    let publish_hosted = |sessions: &HashMap<String, CancellationToken>| {
+        let mut ids: Vec<String> = sessions.keys().cloned().collect();
+        ids.sort();
+        hosted_tx.send_replace(ids);
+    };
     let mut tasks = tokio::task::JoinSet::new();
     let mut report = WorkerReport::default();
     tokio::pin!(shutdown);
     loop {
         tokio::select! {
             () = &mut shutdown => break,
-            Some(done) = done_rx.recv() => { sessions.remove(&done); }
+            Some(done) = done_rx.recv() => {
+                sessions.remove(&done);
+                publish_hosted(&sessions);
+            }
             request = control.recv() => {
                 let Some(request) = request else { break };
                 let reply = match &request.message {
@@ -168,6 +185,7 @@ pub async fn run(
                                 match session::open(ctx).await {
                                     Ok(prepared) => {
                                         sessions.insert(id.clone(), session_cancel);
+                                        publish_hosted(&sessions);
                                         report.sessions += 1;
                                         let done_tx = done_tx.clone();
                                         tasks.spawn(async move {
@@ -269,15 +287,23 @@ fn open_session(
     Ok(spec)
 }
 
-/// Announces the worker to the coordinator, and again whenever a coordinator (re)appears.
-async fn announce(bus: Bus, config: WorkerConfig, cancel: CancellationToken) {
-    let hello = Message::WorkerHello(WorkerHello {
-        worker_id: config.worker_id.clone(),
-        capacity: config.capacity,
-        embodiments: embodiments(),
-        active_sessions: Vec::new(),
-        software_version: corral_wire::SOFTWARE_VERSION.to_string(),
-    });
+/// Announces the worker to the coordinator, and again whenever a coordinator (re)appears;
+/// each hello lists the sessions hosted at that moment (`hosted`).
+async fn announce(
+    bus: Bus,
+    config: WorkerConfig,
+    hosted: tokio::sync::watch::Receiver<Vec<String>>,
+    cancel: CancellationToken,
+) {
+    let hello = || {
+        Message::WorkerHello(WorkerHello {
+            worker_id: config.worker_id.clone(),
+            capacity: config.capacity,
+            embodiments: embodiments(),
+            active_sessions: hosted.borrow().clone(),
+            software_version: corral_wire::SOFTWARE_VERSION.to_string(),
+        })
+    };
     let watch = match bus.watch_alive(keys::ALIVE_COORDINATOR).await {
         Ok(w) => w,
         Err(e) => {
@@ -300,7 +326,7 @@ async fn announce(bus: Bus, config: WorkerConfig, cancel: CancellationToken) {
         let mut backoff = Duration::from_millis(100);
         loop {
             match bus
-                .query(keys::COORDINATOR_WORKER, &hello, Duration::from_secs(2))
+                .query(keys::COORDINATOR_WORKER, &hello(), Duration::from_secs(2))
                 .await
             {
                 Ok(Message::Ack) => {

@@ -15,17 +15,17 @@ use corral_wire::worker_to_archiver::{CommitReply, EpisodeRecord};
 use corral_wire::worker_to_teleop::{Observation, SessionEventKind};
 use tokio::sync::mpsc;
 
-const T: Duration = Duration::from_secs(5);
-const SID: &str = "wtest-1";
+pub const T: Duration = Duration::from_secs(5);
+pub const SID: &str = "wtest-1";
 
-async fn within<F: Future>(secs: u64, what: &str, fut: F) -> F::Output {
+pub async fn within<F: Future>(secs: u64, what: &str, fut: F) -> F::Output {
     match tokio::time::timeout(Duration::from_secs(secs), fut).await {
         Ok(v) => v,
         Err(_) => panic!("timed out after {secs} s: {what}"),
     }
 }
 
-fn open_session() -> Message {
+pub fn open_session() -> Message {
     Message::OpenSession(OpenSession {
         assignment: Assignment {
             session_id: SID.into(),
@@ -53,6 +53,30 @@ fn open_session() -> Message {
         },
         env_options: String::new(),
     })
+}
+
+/// Opens [`open_session`] on worker `w1` as the coordinator would, retrying until the worker
+/// is up; panics unless it is opened.
+pub async fn open_on_w1(coordinator: &Bus) {
+    let reply = within(20, "worker up", async {
+        loop {
+            match coordinator
+                .query(&keys::worker_control("w1"), &open_session(), T)
+                .await
+            {
+                Ok(r) => break r,
+                Err(_) => tokio::time::sleep(Duration::from_millis(100)).await,
+            }
+        }
+    })
+    .await;
+    assert!(
+        matches!(
+            reply,
+            Message::OpenSessionReply(OpenSessionReply::Opened { .. })
+        ),
+        "{reply:?}"
+    );
 }
 
 struct Operator {
@@ -179,25 +203,7 @@ async fn sequence_numbers_clipping_and_end_episode() {
     let archiver = tokio::spawn(fake_archiver(Bus::open(&client).await.unwrap(), records_tx));
 
     let coordinator = Bus::open(&client).await.unwrap();
-    let reply = within(20, "worker up", async {
-        loop {
-            match coordinator
-                .query(&keys::worker_control("w1"), &open_session(), T)
-                .await
-            {
-                Ok(r) => break r,
-                Err(_) => tokio::time::sleep(Duration::from_millis(100)).await,
-            }
-        }
-    })
-    .await;
-    assert!(
-        matches!(
-            reply,
-            Message::OpenSessionReply(OpenSessionReply::Opened { .. })
-        ),
-        "{reply:?}"
-    );
+    open_on_w1(&coordinator).await;
     let bus = Bus::open(&client).await.unwrap();
     let mut op = Operator {
         obs: bus
