@@ -13,7 +13,7 @@
 #
 # deploy/tls-demo.sh runs all of it and checks it from the host; deploy/README.md has the
 # details, and a known problem: TLS links close and reopen now and then (Zenoh 1.10.2), which
-# under the bots' load leaves workers full, so the bots' run does not complete over TLS yet.
+# makes the bots' run over TLS several times slower than over TCP (sessions are reassigned).
 # Settings from the environment (besides those of compose.yaml):
 #   CORRAL_CERTS      the directory gen-certs.sh wrote (default deploy/tls/certs; relative paths
 #                     are relative to deploy/)
