@@ -15,6 +15,8 @@
 // Test support panics by design: a failed precondition is a failed test.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+pub mod browser;
+
 use std::future::Future;
 use std::path::{Path, PathBuf};
 use std::time::Duration;

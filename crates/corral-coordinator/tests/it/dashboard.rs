@@ -7,8 +7,6 @@
 
 use std::future::Future;
 use std::net::SocketAddr;
-use std::path::{Path, PathBuf};
-use std::process::Stdio;
 use std::time::Duration;
 
 use corral_wire::coordinator_to_client::{OperatorStatus, PlanRowStatus, Status, WorkerStatus};
@@ -159,58 +157,9 @@ async fn status_json_is_the_latest_status_and_the_page_is_self_contained() {
     served.stop().await;
 }
 
-/// `name` on PATH.
-fn on_path(name: &str) -> Option<PathBuf> {
-    std::env::split_paths(&std::env::var_os("PATH")?)
-        .map(|dir| dir.join(name))
-        .find(|p| p.is_file())
-}
-
-/// (chromium, chromedriver), or why the browser test cannot run here.
-fn browser() -> Result<(PathBuf, PathBuf), String> {
-    let chromium = ["chromium", "chromium-browser", "google-chrome"]
-        .iter()
-        .find_map(|n| on_path(n))
-        .ok_or("no chromium on PATH (Debian: apt-get install chromium)")?;
-    let driver = on_path("chromedriver")
-        .ok_or("no chromedriver on PATH (Debian: apt-get install chromium-driver)")?;
-    Ok((chromium, driver))
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-/// chromedriver on a free loopback port, killed when dropped.
-async fn start_chromedriver(driver: &Path) -> (tokio::process::Child, String) {
-    let port = free_port();
-    let child = tokio::process::Command::new(driver)
-        .arg(format!("--port={port}"))
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .kill_on_drop(true)
-        .spawn()
-        .unwrap();
-    within(20, "chromedriver to listen", async {
-        while tokio::net::TcpStream::connect(("127.0.0.1", port))
-            .await
-            .is_err()
-        {
-            tokio::time::sleep(Duration::from_millis(50)).await;
-        }
-    })
-    .await;
-    (child, format!("http://127.0.0.1:{port}"))
-}
-
 #[tokio::test]
 async fn headless_chromium_shows_operators_plan_and_workers_and_follows_changes() {
-    let (chromium, driver) = match browser() {
+    let (chromium, driver) = match corral_test_support::browser::find() {
         Ok(found) => found,
         Err(why) => {
             if std::env::var("CORRAL_REQUIRE_BROWSER").is_ok_and(|v| v == "1") {
@@ -222,7 +171,8 @@ async fn headless_chromium_shows_operators_plan_and_workers_and_follows_changes(
     };
     let (tx, rx) = watch::channel(status());
     let served = serve(rx).await;
-    let (mut chromedriver, webdriver_url) = start_chromedriver(&driver).await;
+    let (mut chromedriver, webdriver_url) =
+        corral_test_support::browser::start_chromedriver(&driver).await;
 
     let mut capabilities = serde_json::Map::new();
     capabilities.insert(

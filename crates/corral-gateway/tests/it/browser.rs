@@ -6,8 +6,6 @@
 //! Needs the Debian packages `chromium` and `chromium-driver`. Without them the test prints
 //! why and passes, unless `CORRAL_REQUIRE_BROWSER=1` (set by `.ci/run`) makes it fail.
 
-use std::path::{Path, PathBuf};
-use std::process::Stdio;
 use std::time::Duration;
 
 use corral_test_support::{LocalStack, within};
@@ -17,55 +15,6 @@ use fantoccini::key::Key;
 use fantoccini::{Client, ClientBuilder, Locator};
 
 use crate::common::{Gateway, episodes, gateway_config, pushed_steps, stack_options};
-
-/// `name` on PATH.
-fn on_path(name: &str) -> Option<PathBuf> {
-    std::env::split_paths(&std::env::var_os("PATH")?)
-        .map(|dir| dir.join(name))
-        .find(|p| p.is_file())
-}
-
-/// (chromium, chromedriver), or why the browser test cannot run here.
-fn browser() -> Result<(PathBuf, PathBuf), String> {
-    let chromium = ["chromium", "chromium-browser", "google-chrome"]
-        .iter()
-        .find_map(|n| on_path(n))
-        .ok_or("no chromium on PATH (Debian: apt-get install chromium)")?;
-    let driver = on_path("chromedriver")
-        .ok_or("no chromedriver on PATH (Debian: apt-get install chromium-driver)")?;
-    Ok((chromium, driver))
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-/// chromedriver on a free loopback port, killed when dropped.
-async fn start_chromedriver(driver: &Path) -> (tokio::process::Child, String) {
-    let port = free_port();
-    let child = tokio::process::Command::new(driver)
-        .arg(format!("--port={port}"))
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .kill_on_drop(true)
-        .spawn()
-        .unwrap();
-    within(20, "chromedriver to listen", async {
-        while tokio::net::TcpStream::connect(("127.0.0.1", port))
-            .await
-            .is_err()
-        {
-            tokio::time::sleep(Duration::from_millis(50)).await;
-        }
-    })
-    .await;
-    (child, format!("http://127.0.0.1:{port}"))
-}
 
 type Checked<T = ()> = Result<T, String>;
 
@@ -221,7 +170,7 @@ async fn drive_page(client: &Client, url: &str) -> Checked<Shown> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn headless_chromium_collects_an_episode_tagged_with_its_operator() {
-    let (chromium, driver) = match browser() {
+    let (chromium, driver) = match corral_test_support::browser::find() {
         Ok(found) => found,
         Err(why) => {
             if std::env::var("CORRAL_REQUIRE_BROWSER").is_ok_and(|v| v == "1") {
@@ -234,7 +183,8 @@ async fn headless_chromium_collects_an_episode_tagged_with_its_operator() {
     let dir = tempfile::tempdir().unwrap();
     let mut stack = LocalStack::start(stack_options(dir.path(), 1)).await;
     let gateway = Gateway::start(gateway_config(&stack)).await;
-    let (mut chromedriver, webdriver_url) = start_chromedriver(&driver).await;
+    let (mut chromedriver, webdriver_url) =
+        corral_test_support::browser::start_chromedriver(&driver).await;
     let mut capabilities = serde_json::Map::new();
     capabilities.insert(
         "goog:chromeOptions".into(),
