@@ -50,3 +50,25 @@ pub async fn start_chromedriver(driver: &Path) -> (tokio::process::Child, String
     .await;
     (child, format!("http://127.0.0.1:{port}"))
 }
+
+/// A WebDriver session with headless Chromium (`chromium`) through the chromedriver at
+/// `webdriver_url`.
+pub async fn connect(chromium: &Path, webdriver_url: &str) -> fantoccini::Client {
+    let mut capabilities = serde_json::Map::new();
+    capabilities.insert(
+        "goog:chromeOptions".into(),
+        serde_json::json!({
+            "binary": chromium,
+            "args": ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage"],
+        }),
+    );
+    within(
+        60,
+        "a WebDriver session with headless Chromium",
+        fantoccini::ClientBuilder::new(hyper_util::client::legacy::connect::HttpConnector::new())
+            .capabilities(capabilities)
+            .connect(webdriver_url),
+    )
+    .await
+    .unwrap()
+}

@@ -10,7 +10,7 @@ use std::net::SocketAddr;
 use std::time::Duration;
 
 use corral_wire::coordinator_to_client::{OperatorStatus, PlanRowStatus, Status, WorkerStatus};
-use fantoccini::{Client, ClientBuilder, Locator};
+use fantoccini::{Client, Locator};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::sync::{oneshot, watch};
 use tokio::task::JoinHandle;
@@ -174,23 +174,7 @@ async fn headless_chromium_shows_operators_plan_and_workers_and_follows_changes(
     let (mut chromedriver, webdriver_url) =
         corral_test_support::browser::start_chromedriver(&driver).await;
 
-    let mut capabilities = serde_json::Map::new();
-    capabilities.insert(
-        "goog:chromeOptions".into(),
-        serde_json::json!({
-            "binary": chromium,
-            "args": ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage"],
-        }),
-    );
-    let client = within(
-        60,
-        "a WebDriver session with headless Chromium",
-        ClientBuilder::new(hyper_util::client::legacy::connect::HttpConnector::new())
-            .capabilities(capabilities)
-            .connect(&webdriver_url),
-    )
-    .await
-    .unwrap();
+    let client = corral_test_support::browser::connect(&chromium, &webdriver_url).await;
 
     // Check first, close the browser always, then report: a failed check must not leave a
     // Chromium behind.

@@ -12,7 +12,7 @@ use corral_test_support::{LocalStack, within};
 use corral_wire::record::EpisodeOutcome;
 use fantoccini::actions::{InputSource, KeyAction, KeyActions};
 use fantoccini::key::Key;
-use fantoccini::{Client, ClientBuilder, Locator};
+use fantoccini::{Client, Locator};
 
 use crate::common::{Gateway, episodes, gateway_config, pushed_steps, stack_options};
 
@@ -185,23 +185,7 @@ async fn headless_chromium_collects_an_episode_tagged_with_its_operator() {
     let gateway = Gateway::start(gateway_config(&stack)).await;
     let (mut chromedriver, webdriver_url) =
         corral_test_support::browser::start_chromedriver(&driver).await;
-    let mut capabilities = serde_json::Map::new();
-    capabilities.insert(
-        "goog:chromeOptions".into(),
-        serde_json::json!({
-            "binary": chromium,
-            "args": ["--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage"],
-        }),
-    );
-    let client = within(
-        60,
-        "a WebDriver session with headless Chromium",
-        ClientBuilder::new(hyper_util::client::legacy::connect::HttpConnector::new())
-            .capabilities(capabilities)
-            .connect(&webdriver_url),
-    )
-    .await
-    .unwrap();
+    let client = corral_test_support::browser::connect(&chromium, &webdriver_url).await;
 
     // Drive first, close the browser always, then report: a failed check must not leave a
     // Chromium behind.
