@@ -20,19 +20,25 @@ x-corral: &corral
   # The image has no shell: health checks run the corral binary (`corral health …`).
   restart: on-failure
 
-# Every role but the router: the compose configuration, mounted read-only.
+# Every role but the router: the compose configuration, mounted read-only. The roles talk
+# plain TCP across the compose network (`tcp/router:7447`, not loopback), which corral refuses
+# unless told it is meant: CORRAL_INSECURE (`--insecure` of every role, and of the health
+# checks, which run with the container's environment). Such links are neither authenticated
+# nor encrypted: keep this network to one trusted host, or use compose.tls.yaml.
 x-config-env: &config-env
   CORRAL_CONFIG: /etc/corral/compose/${CORRAL_COMPOSE_CONFIG:-corral.toml}
+  CORRAL_INSECURE: "true"
 
 x-config-volume: &config-volume ./compose:/etc/corral/compose:ro
 
 services:
   # `corral router` is Zenoh's router mode embedded in the corral binary: the same image as the
   # other roles, and the same Zenoh version as every client (a separately built zenohd would
-  # have to be kept in step). It listens on every interface of the compose network.
+  # have to be kept in step). It listens on every interface of the compose network, in plain
+  # TCP: hence --insecure.
   router:
     <<: *corral
-    command: ["router", "--listen", "tcp/0.0.0.0:7447", "--zenoh-config", "/etc/corral/compose/zenoh.json5"]
+    command: ["router", "--listen", "tcp/0.0.0.0:7447", "--insecure", "--zenoh-config", "/etc/corral/compose/zenoh.json5"]
     volumes:
       - *config-volume
     ports:

@@ -4,8 +4,9 @@
 #   1. makes a certificate authority and the certificates in a temporary directory
 #      (deploy/tls/gen-certs.sh), and makes the mounted private keys readable by the
 #      containers' user (uid 10001) without making them world-readable;
-#   2. starts the router, the coordinator, two workers and the archiver (no bots), the
-#      router's port published on 127.0.0.1 of this host;
+#   2. starts the router, the coordinator, two workers (w1 and w2, each with its own
+#      certificate) and the archiver (no bots), the router's port published on 127.0.0.1 of this
+#      host;
 #   3. from this host, collects 2 episodes as operator alice with alice's certificate
 #      (`corral teleop --bot --connect tls/localhost:PORT --tls-dir CERTS --episodes 2`), and
 #      waits until the coordinator counts them (`corral status` as alice: the same query the
@@ -32,7 +33,7 @@ out="$repo/target/tls-demo"
 project="corral-tls-demo-$$"
 started_at=$SECONDS
 # The identities whose keys a container mounts (compose.tls.yaml); ca-key.pem is not one.
-identities=(router coordinator archiver worker gateway alice bob carol)
+identities=(router coordinator archiver worker-w1 worker-w2 gateway alice bob carol)
 
 export CORRAL_IMAGE="${CORRAL_IMAGE:-corral:latest}"
 export CORRAL_COMPOSE_CONFIG="corral.toml"
@@ -117,8 +118,8 @@ cp "$tmp/rogue/alice.pem" "$tmp/rogue/alice-key.pem" "$tmp/forged/"
 say "certificates in $certs (keys 0640, group $gid); a foreign authority's alice in $tmp/forged"
 
 # 2. The stack, without bots.
-say "compose project $project: router (tls/0.0.0.0:7447, --access-control), coordinator, 2 workers, archiver"
-dc up -d --scale worker=2 router coordinator worker archiver >"$out/up.log" 2>&1 ||
+say "compose project $project: router (tls/0.0.0.0:7447, --access-control), coordinator, workers w1 and w2, archiver"
+dc up -d router coordinator worker worker-w2 archiver >"$out/up.log" 2>&1 ||
   { cat "$out/up.log" >&2; die "docker-compose up failed"; }
 for c in $(dc ps -q); do
   wait_until 90 "container $(docker inspect -f '{{.Name}}' "$c") healthy" is_healthy "$c"

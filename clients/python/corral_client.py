@@ -1,8 +1,11 @@
 """A corral operator client in Python, over Zenoh (the `eclipse-zenoh` package from PyPI).
 
-It speaks the protocol of docs/protocol.md with the codec of `corral_wire.py` (the byte layout)
-and Zenoh for transport: it joins through the coordinator with an operator id and token,
-subscribes to its session's observations and events, starts episodes and sends actions.
+It speaks the protocol of docs/protocol.md with the codec of `corral_wire.py` (the byte layout
+and the MACs, which need the PyPI package `blake3`) and Zenoh for transport: it joins through
+the coordinator with an operator id and token, keeps the session's capability from the
+`JoinReply` to itself, holds the operator's liveliness token, subscribes to its session's
+observations and events, starts episodes and sends actions. Every action and control is MAC'd
+with the capability and numbered from 1 in each session (section 5 of the protocol).
 
 As a library:
 
@@ -27,6 +30,11 @@ holding still for anything else) and prints one line per episode:
 
 The exit status is 0 when every episode was recorded, 1 on a protocol or connection error,
 2 when the coordinator refused the operator or has no work.
+
+After a crash or restart the old session cannot be resumed (its capability was only in the
+old process's memory): the client joins again, the coordinator answers "closing your previous
+session ...; retry" (`NoWork`, retry) and has the worker close the old session, and a retry
+moments later gets a new session (docs/protocol.md section 5.7).
 """
 
 import argparse
@@ -43,7 +51,11 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import corral_wire as cw  # noqa: E402
 
 # Key expressions of docs/protocol.md section 1.
-KEY_JOIN = "corral/v1/coordinator/join"
+def key_join(operator_id):
+    # Each operator joins on its own key: over TLS the router lets an operator's certificate
+    # ask only its own, so a token is good only with its operator's certificate.
+    return f"corral/v1/coordinator/join/{operator_id}"
+
 
 
 def key_action(operator_id, session_id):
@@ -88,12 +100,26 @@ class SessionClosed(CorralError):
     """The session was closed by the worker (episode or time limit, or our EndSession)."""
 
 
+class CommandRefused(CorralError):
+    """The worker refused a session control command; `reason` says why."""
+
+    def __init__(self, command, reason):
+        super().__init__(f"{command} refused: {reason}")
+        self.command = command
+        self.reason = reason
+
+
+#: The worker's answer to EndEpisode (or Discard) when no episode runs: the episode ended itself
+#: (success, failure, step limit) while the command was on its way (docs/protocol.md §1).
+NO_EPISODE_RUNNING = "no episode is running"
+
+
 def _zenoh():
     try:
         import zenoh
     except ImportError as e:
         raise CorralError(
-            "the `zenoh` module is missing: pip install 'eclipse-zenoh>=1.10,<1.11'"
+            "the `zenoh` module is missing: pip install eclipse-zenoh==1.10.2"
         ) from e
     return zenoh
 
@@ -104,6 +130,9 @@ class CorralClient:
     `connect` is a Zenoh endpoint list (or one endpoint), e.g. "tcp/127.0.0.1:7447": the
     corral router. Observations are latest-wins (a slow consumer sees the newest); events are
     queued and never dropped. Not thread-safe: use one client from one thread.
+
+    The session's capability (the key of every MAC) stays inside the client: `assignment` is
+    the Assignment without it.
     """
 
     def __init__(
@@ -124,7 +153,7 @@ class CorralClient:
         self.join_timeout = float(join_timeout)
         self.connect = [connect] if isinstance(connect, str) else list(connect)
         self.zenoh_config = zenoh_config
-        #: The current `Assignment` (dict), once joined.
+        #: The current `Assignment` (dict, without its secret `capability`), once joined.
         self.assignment = None
         #: The running episode's `EpisodeStarted` fields, while one runs.
         self.episode = None
@@ -140,7 +169,11 @@ class CorralClient:
         self.warnings = []
         #: Messages on our keys that did not decode (counted, never raised).
         self.malformed = 0
+        # The session's secret and its two counters (docs/protocol.md section 5.4): both count
+        # from 1 in each session.
+        self._capability = None
         self._seq = 0
+        self._control_seq = 0
         self._session = None
         self._token = None
         self._subscribers = []
@@ -168,7 +201,9 @@ class CorralClient:
             self._session = zenoh.open(config)
         except Exception as e:  # zenoh raises its own ZError
             raise CorralError(f"cannot connect to {self.connect}: {e}") from e
-        self._token = self._session.liveliness().declare_token(key_alive_operator(self.operator_id))
+        # The liveliness token is declared once a session is assigned (`_enter_session`); it
+        # could as well be declared here (the Rust clients do): the worker only needs it
+        # within its grace period of the session's opening (docs/protocol.md section 1).
         return self
 
     def close(self):
@@ -222,7 +257,7 @@ class CorralClient:
         last = "coordinator not reachable"
         while True:
             try:
-                name, reply = self._query(KEY_JOIN, request)
+                name, reply = self._query(key_join(self.operator_id), request)
             except CorralError as e:
                 name, reply, last = None, None, str(e)
             if name == "JoinReply":
@@ -248,7 +283,13 @@ class CorralClient:
         with self._cond:
             self._obs = None
             self._events.clear()
-        self.assignment = assignment
+        capability = assignment.get("capability")
+        if not isinstance(capability, bytes) or len(capability) != cw.KEY_LEN:
+            raise CorralError("the assignment carries no session capability")
+        self._capability = capability
+        self._seq = 0
+        self._control_seq = 0
+        self.assignment = {k: v for k, v in assignment.items() if k != "capability"}
         self.episode = None
         self.closed_reason = None
         sid = assignment["session_id"]
@@ -262,6 +303,10 @@ class CorralClient:
             priority=zenoh.Priority.INTERACTIVE_HIGH,
             express=True,
         )
+        if self._token is None:
+            # Held for as long as the client runs: its absence for longer than the worker's
+            # grace period (60 s by default) closes the session.
+            self._token = self._session.liveliness().declare_token(key_alive_operator(self.operator_id))
 
     def _undeclare_session_keys(self):
         for s in self._subscribers:
@@ -298,11 +343,15 @@ class CorralClient:
     def _control(self, command):
         self._require_session()
         sid = self.assignment["session_id"]
-        name, value = self._query(key_control(self.operator_id, sid), cw.encode_session_control(sid, self.operator_id, command))
+        # A fresh number for every query, retries included: the worker refuses a seq it has
+        # seen.
+        self._control_seq += 1
+        request = cw.encode_session_control(sid, self.operator_id, command, self._control_seq, self._capability)
+        name, value = self._query(key_control(self.operator_id, sid), request)
         if name == "Ack":
             return
         if name == "Refused":
-            raise CorralError(f"{command} refused: {value['reason']}")
+            raise CommandRefused(command, value["reason"])
         raise CorralError(f"unexpected reply {name} to {command}")
 
     def _require_session(self):
@@ -344,10 +393,16 @@ class CorralClient:
             self.closed_reason = kind["reason"]
             self.episode = None
         elif t == "Reassigned":
-            # The worker died: continue in the new session (new keys, another worker). The
-            # running episode, if any, is lost.
+            # The worker died: continue in the new session (new keys, another worker, counters
+            # from 1). Its capability is sealed with the current one. The running episode, if
+            # any, is lost.
+            assignment = dict(kind["assignment"])
+            assignment["capability"] = cw.unseal_capability(
+                self._capability, assignment["session_id"], assignment["capability"]
+            )
             self.episode = None
-            self._enter_session(kind["assignment"])
+            self._enter_session(assignment)
+            kind = {**kind, "assignment": self.assignment}
         return kind
 
     def start_episode(self):
@@ -374,8 +429,14 @@ class CorralClient:
     def end_episode(self):
         """Ends the running episode now; the worker records it (`Success` if the task's
         success condition holds at the last step, else `Failure`). `observations()` then
-        finishes as usual."""
-        self._control("EndEpisode")
+        finishes as usual. If the episode ended itself meanwhile (success, failure, step
+        limit), the worker's refusal is taken as "already ended": its EpisodeEnded is on the
+        way."""
+        try:
+            self._control("EndEpisode")
+        except CommandRefused as e:
+            if e.reason != NO_EPISODE_RUNNING:
+                raise
 
     def discard(self):
         """Aborts the running episode and throws it away (re-record)."""
@@ -459,7 +520,8 @@ class CorralClient:
             yield obs
 
     def send_action(self, payload, clip=True):
-        """Publishes an action for the running episode; returns its sequence number. `payload`
+        """Publishes an action for the running episode, MAC'd with the session's capability;
+        returns its sequence number (1, 2, 3, ... over the session). `payload`
         comes from `corral_wire`'s constructors (`joint_efforts([...])`, `discrete(1)`, ...).
         With `clip`, continuous values are first clipped to the assignment's action space (the
         worker clips too, but then records that it had to)."""
@@ -475,6 +537,7 @@ class CorralClient:
             self._seq,
             time.time_ns(),
             payload,
+            self._capability,
         )
         self._publisher.put(data)
         return self._seq

@@ -1,17 +1,28 @@
-"""The corral wire protocol (version 1) for Python operator clients, with nothing but `struct`.
+"""The corral wire protocol (version 2) for Python operator clients.
 
 The contract is docs/protocol.md; this module implements the operator's side of it:
 
-- encoders: `encode_action`, `encode_session_control`, `encode_join`;
+- encoders: `encode_action` and `encode_session_control` (both sealed with the session's
+  capability: the MAC of section 5.3 is their last 32 bytes), `encode_join`;
 - decoders: `decode_observation`, `decode_session_event`, `decode_join_reply`, and
   `decode_message` for any message an operator sends or receives (Action, Observation,
-  SessionControl, SessionEvent, Join, JoinReply, Ack, Refused).
+  SessionControl, SessionEvent, Join, JoinReply, Ack, Refused), plus OpenSession and
+  ArchiverHello for tools that inspect grants;
+- authentication: `mac`, `seal`, `verify` (BLAKE3 keyed MACs), `unseal_capability` (the new
+  capability inside `Reassigned`), `grant_signed_bytes` (what a grant's Ed25519 signature
+  covers).
+
+The byte layout needs nothing but `struct`. The MACs need BLAKE3, which the standard library
+lacks: the PyPI package `blake3` (`pip install blake3`), imported only when a MAC is made or
+checked. Ed25519 (checking a grant's signature) is left to the caller, e.g. the PyPI package
+`cryptography`; an operator never needs it.
 
 Decoded values are plain Python values with the Rust field names:
 
 - structs are dicts;
 - `Option` is `None` or the value;
-- `Vec<f64>` and fixed arrays are lists of floats, and `Vec<u8>` (image data) is `bytes`;
+- `Vec<f64>` and fixed arrays of floats are lists of floats; `Vec<u8>` (image data, signatures)
+  and `[u8; 32]` (keys, hashes, MACs) are `bytes`;
 - enums whose variants carry no data (`EpisodeOutcome`, `ImageEncoding`, `ControlCommand`) are
   the variant name as a string, e.g. "Success";
 - other enums are dicts with the variant name under "type" plus the variant's fields. A variant
@@ -24,14 +35,16 @@ Malformed input raises `WireError`, whose `kind` names the failure as the Rust d
 MissingHeader, UnknownVersion, Oversize, Truncated, TrailingBytes or Malformed (plus
 Unsupported, for valid messages this module does not decode, e.g. worker ↔ archiver traffic).
 
-    >>> data = encode_action("s1", "s1-e000", "alice", 8, 1700000000000000000, discrete(1))
-    >>> decode_message(data)[0]
-    'Action'
+    >>> capability = bytes(range(32))         # from the JoinReply's Assignment
+    >>> data = encode_action("s1", "s1-e000", "alice", 8, 1700000000000000000, discrete(1),
+    ...                      capability)
+    >>> decode_message(data)[0], verify(data, capability)
+    ('Action', True)
 """
 
 import struct
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 MAX_MESSAGE_BYTES = 256 * 1024 * 1024
 #: Version of this client, sent in `Join` by default.
 SOFTWARE_VERSION = "0.1.0"
@@ -55,6 +68,7 @@ MESSAGE_TAGS = {
     "Refused": 14,
     "StatusRequest": 15,
     "Status": 16,
+    "ArchiverHello": 17,
 }
 MESSAGE_NAMES = {tag: name for name, tag in MESSAGE_TAGS.items()}
 
@@ -74,6 +88,18 @@ SESSION_EVENT_KINDS = [
     "Limits",
 ]
 JOIN_REPLIES = ["Assigned", "Refused", "NoWork"]
+OPEN_SESSION_REPLIES = ["Opened", "Refused"]
+
+#: Length of keys, hashes and MACs, bytes.
+KEY_LEN = MAC_LEN = 32
+#: Largest step from the last accepted `seq` to the next (0 before the first), section 5.4.
+MAX_SEQ_JUMP = 1 << 20
+#: Prefix of the bytes a grant's signature covers (section 5.2).
+GRANT_DOMAIN = b"corral/v2 session grant\n"
+#: Prefix of the bytes a commit receipt's signature covers (section 5.6).
+RECEIPT_DOMAIN = b"corral/v2 commit receipt\n"
+#: Prefix of the keyed hash that seals a reassigned session's capability (section 5.5).
+REASSIGN_DOMAIN = b"corral/v2 reassigned capability\n"
 
 _U16 = struct.Struct("<H")
 _U32 = struct.Struct("<I")
@@ -130,14 +156,19 @@ def joint_efforts(values):
 
 
 class _Writer:
-    def __init__(self):
-        self.parts = [_U16.pack(PROTOCOL_VERSION)]
+    def __init__(self, header=True):
+        self.parts = [_U16.pack(PROTOCOL_VERSION)] if header else []
 
     def _pack(self, packer, value, what):
         try:
             self.parts.append(packer.pack(value))
         except struct.error as e:
             raise ValueError(f"{what}: {value!r} does not fit ({e})") from None
+
+    def bool(self, value, what):
+        if not isinstance(value, bool):
+            raise ValueError(f"{what}: expected bool, got {type(value).__name__}")
+        self.parts.append(b"\x01" if value else b"\x00")
 
     def u32(self, value, what):
         self._pack(_U32, value, what)
@@ -168,6 +199,9 @@ class _Writer:
         for v in values:
             self.f64(v, what)
 
+    def key(self, value, what):
+        self.parts.append(_key(value, what))
+
     def tag(self, names, name, what):
         if name not in names:
             raise ValueError(f"{what}: {name!r} is not one of {names}")
@@ -180,11 +214,13 @@ class _Writer:
         return data
 
 
-def encode_action(session_id, episode_id, operator_id, seq, sent_at_ns, payload):
-    """`Message::Action`: publish on corral/v1/session/{operator_id}/{session_id}/action.
+def encode_action(session_id, episode_id, operator_id, seq, sent_at_ns, payload, capability):
+    """`Message::Action`, sealed with the session's `capability` (32 bytes, from the
+    Assignment): publish on corral/v1/session/{operator_id}/{session_id}/action.
 
-    `seq` must increase with every action of the session; `sent_at_ns` is the wall clock in
-    ns since the Unix epoch; `payload` comes from one of the payload constructors above."""
+    `seq` counts 1, 2, 3, ... over the session's actions (each at most `MAX_SEQ_JUMP` above the
+    last); `sent_at_ns` is the wall clock in ns since the Unix epoch; `payload` comes from one
+    of the payload constructors above."""
     w = _Writer()
     w.u32(MESSAGE_TAGS["Action"], "message tag")
     w.string(session_id, "session_id")
@@ -209,24 +245,36 @@ def encode_action(session_id, episode_id, operator_id, seq, sent_at_ns, payload)
         w.f64(payload["value"], kind)
     else:  # Discrete
         w.u32(payload["value"], kind)
-    return w.finish()
+    return _sealed(w, capability)
 
 
-def encode_session_control(session_id, operator_id, command):
-    """`Message::SessionControl`: query corral/v1/session/{operator_id}/{session_id}/control.
+def encode_session_control(session_id, operator_id, command, seq, capability):
+    """`Message::SessionControl`, sealed with the session's `capability`: query
+    corral/v1/session/{operator_id}/{session_id}/control.
 
     `command` is "StartEpisode", "Discard", "EndSession" or "EndEpisode" (end the running
-    episode now and record it). The reply is Ack or Refused."""
+    episode now and record it). `seq` counts 1, 2, 3, ... over the session's controls, apart
+    from the actions' count; never re-send one. The reply is Ack or Refused."""
     w = _Writer()
     w.u32(MESSAGE_TAGS["SessionControl"], "message tag")
     w.string(session_id, "session_id")
     w.string(operator_id, "operator_id")
     w.tag(CONTROL_COMMANDS, command, "command")
-    return w.finish()
+    w.u64(seq, "seq")
+    return _sealed(w, capability)
+
+
+def _sealed(writer, capability):
+    """The writer's message with its MAC appended (the MAC is the last field)."""
+    key = _key(capability, "capability")
+    unsealed = b"".join(writer.parts)
+    if len(unsealed) + MAC_LEN > MAX_MESSAGE_BYTES:
+        raise ValueError(f"message of {len(unsealed) + MAC_LEN} bytes exceeds {MAX_MESSAGE_BYTES}")
+    return seal(unsealed, key)
 
 
 def encode_join(operator_id, token, client="python", software_version=SOFTWARE_VERSION):
-    """`Message::Join`: query corral/v1/coordinator/join; the reply is a JoinReply."""
+    """`Message::Join`: query corral/v1/coordinator/join/{operator_id}; the reply is a JoinReply."""
     w = _Writer()
     w.u32(MESSAGE_TAGS["Join"], "message tag")
     w.string(operator_id, "operator_id")
@@ -234,6 +282,91 @@ def encode_join(operator_id, token, client="python", software_version=SOFTWARE_V
     w.string(client, "client")
     w.string(software_version, "software_version")
     return w.finish()
+
+
+def _limits_into(w, limits):
+    w.u64(limits["ends_at_ns"], "limits.ends_at_ns")
+    w.f64(limits["grace_s"], "limits.grace_s")
+    w.u64(limits["warn_at_ns"], "limits.warn_at_ns")
+
+
+def grant_signed_bytes(grant):
+    """The bytes a grant's Ed25519 signature covers: `GRANT_DOMAIN` followed by the
+    `SessionGrant` (a dict with the fields of docs/protocol.md section 4) in the encoding of
+    section 3, without version header or tag (section 5.2). Check a signature with any Ed25519
+    library, e.g. `cryptography`'s `Ed25519PublicKey.from_public_bytes(signer).verify(
+    signature, grant_signed_bytes(grant))`."""
+    w = _Writer(header=False)
+    for field in ("operator_id", "proficiency", "session_id", "worker_id", "task_id", "embodiment"):
+        w.string(grant[field], field)
+    w.u64(grant["seed_base"], "seed_base")
+    w.u32(grant["max_episodes"], "max_episodes")
+    w.bool(grant["lockstep"], "lockstep")
+    w.f64(grant["control_rate_hz"], "control_rate_hz")
+    _limits_into(w, grant["limits"])
+    for field in ("env_options_hash", "capability_hash", "event_key_hash", "archiver_key"):
+        w.key(grant[field], field)
+    w.u64(grant["issued_at_ns"], "issued_at_ns")
+    w.u64(grant["expires_at_ns"], "expires_at_ns")
+    return GRANT_DOMAIN + b"".join(w.parts)
+
+
+# ---------------------------------------------------------------------------------------------
+# Authentication (docs/protocol.md section 5).
+
+
+def _key(value, what):
+    if not isinstance(value, (bytes, bytearray, memoryview)) or len(value) != KEY_LEN:
+        raise ValueError(f"{what}: expected {KEY_LEN} bytes")
+    return bytes(value)
+
+
+def _blake3():
+    try:
+        import blake3
+    except ImportError as e:
+        raise ImportError(
+            "corral MACs are BLAKE3 keyed hashes, and Python's hashlib has no BLAKE3: "
+            "pip install blake3"
+        ) from e
+    return blake3.blake3
+
+
+def keyed_hash(key, data):
+    """BLAKE3 in keyed mode: 32 bytes."""
+    return _blake3()(bytes(data), key=_key(key, "key")).digest()
+
+
+def mac(unsealed, key):
+    """The MAC of a message whose bytes up to its MAC field are `unsealed` (the framed message
+    without its last 32 bytes): BLAKE3 keyed with `key` (the capability for Action and
+    SessionControl, the event key for SessionEvent)."""
+    return keyed_hash(key, unsealed)
+
+
+def seal(unsealed, key):
+    """`unsealed` (a message framed up to its MAC field) followed by its MAC: ready to send."""
+    unsealed = bytes(unsealed)
+    return unsealed + mac(unsealed, key)
+
+
+def verify(frame, key):
+    """Whether the last 32 bytes of an authenticated message (Action, SessionControl,
+    SessionEvent) are the MAC of the rest under `key`; compared in constant time."""
+    import hmac
+
+    frame = bytes(frame)
+    if len(frame) < 2 + MAC_LEN:
+        return False
+    return hmac.compare_digest(mac(frame[:-MAC_LEN], key), frame[-MAC_LEN:])
+
+
+def unseal_capability(old_capability, new_session_id, sealed):
+    """The capability of the new session in `Reassigned { assignment }`: `sealed` (the
+    assignment's `capability`) XOR BLAKE3 keyed with the old session's capability over
+    `REASSIGN_DOMAIN` and the new session id (section 5.5). The same operation seals."""
+    pad = keyed_hash(old_capability, REASSIGN_DOMAIN + new_session_id.encode("utf-8"))
+    return bytes(a ^ b for a, b in zip(_key(sealed, "sealed capability"), pad))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -304,6 +437,9 @@ class _Reader:
 
     def byte_vec(self):
         return bytes(self.take(self.u64()))
+
+    def key(self):
+        return bytes(self.take(KEY_LEN))
 
     def object_vec(self):
         # Each ObjectState is at least 64 bytes (empty name + 7 floats).
@@ -396,7 +532,9 @@ def _session_event(r):
         content = {"assignment": _assignment(r)}
     else:  # Limits
         content = {"ends_at_ns": r.u64(), "grace_s": r.f64()}
-    return {"session_id": session_id, "at_ns": at_ns, "kind": {"type": kind, **content}}
+    # The MAC is keyed with the session's event key, which operators do not hold.
+    mac_ = r.key()
+    return {"session_id": session_id, "at_ns": at_ns, "kind": {"type": kind, **content}, "mac": mac_}
 
 
 def _action_space(r):
@@ -417,6 +555,8 @@ def _assignment(r):
         "max_episodes": r.u32(),
         "action_space": _action_space(r),
         "lockstep": r.bool(),
+        # Secret. Inside `Reassigned` it is sealed: see `unseal_capability`.
+        "capability": r.key(),
     }
 
 
@@ -453,6 +593,7 @@ def _action(r):
         "seq": r.u64(),
         "sent_at_ns": r.u64(),
         "payload": _action_payload(r),
+        "mac": r.key(),
     }
 
 
@@ -461,7 +602,46 @@ def _session_control(r):
         "session_id": r.string(),
         "operator_id": r.string(),
         "command": r.variant(CONTROL_COMMANDS, "ControlCommand"),
+        "seq": r.u64(),
+        "mac": r.key(),
     }
+
+
+def _limits(r):
+    return {"ends_at_ns": r.u64(), "grace_s": r.f64(), "warn_at_ns": r.u64()}
+
+
+def _session_grant(r):
+    grant = {
+        field: r.string()
+        for field in ("operator_id", "proficiency", "session_id", "worker_id", "task_id", "embodiment")
+    }
+    grant["seed_base"] = r.u64()
+    grant["max_episodes"] = r.u32()
+    grant["lockstep"] = r.bool()
+    grant["control_rate_hz"] = r.f64()
+    grant["limits"] = _limits(r)
+    for field in ("env_options_hash", "capability_hash", "event_key_hash", "archiver_key"):
+        grant[field] = r.key()
+    grant["issued_at_ns"] = r.u64()
+    grant["expires_at_ns"] = r.u64()
+    return grant
+
+
+def _open_session(r):
+    return {
+        "assignment": _assignment(r),
+        "proficiency": r.string(),
+        "seed_base": r.u64(),
+        "limits": _limits(r),
+        "env_options": r.string(),
+        "grant": {"grant": _session_grant(r), "signer": r.key(), "signature": r.byte_vec()},
+        "event_key": r.key(),
+    }
+
+
+def _archiver_hello(r):
+    return {"archiver_key": r.key(), "software_version": r.string()}
 
 
 def _join(r):
@@ -480,6 +660,8 @@ _BODIES = {
     "SessionEvent": _session_event,
     "Join": _join,
     "JoinReply": _join_reply,
+    "OpenSession": _open_session,
+    "ArchiverHello": _archiver_hello,
     "Ack": lambda r: None,
     "Refused": lambda r: {"reason": r.string()},
 }
@@ -495,7 +677,7 @@ def decode_message(data):
         raise WireError("MissingHeader", f"{len(data)} bytes, need 2 for the version header")
     (version,) = _U16.unpack_from(data, 0)
     if version != PROTOCOL_VERSION:
-        raise WireError("UnknownVersion", f"version {version}, this client speaks 1")
+        raise WireError("UnknownVersion", f"version {version}, this client speaks {PROTOCOL_VERSION}")
     r = _Reader(data, 2)
     tag = r.u32()
     name = MESSAGE_NAMES.get(tag)
@@ -525,8 +707,10 @@ def decode_observation(data):
 def decode_session_event(data):
     """A `SessionEvent` from corral/v1/session/{operator_id}/{session_id}/event, as a dict whose "kind" is
     `{"type": "EpisodeStarted" | "EpisodeEnded" | "Warning" | "SessionClosed" | "Reassigned" |
-    "Limits", ...fields}`. "Reassigned" carries the new session's "assignment" (the shape of
-    `decode_join_reply`'s "value"); "Limits" carries "ends_at_ns" and "grace_s"."""
+    "Limits", ...fields}` and whose "mac" (keyed with the event key) an operator ignores.
+    "Reassigned" carries the new session's "assignment" (the shape of `decode_join_reply`'s
+    "value", its "capability" sealed: see `unseal_capability`); "Limits" carries "ends_at_ns"
+    and "grace_s"."""
     return _expect(data, "SessionEvent")
 
 

@@ -2,8 +2,12 @@
 
 The same vectors are checked against the Rust codec by `cargo test -p corral-wire`
 (`doc_test_vectors_match_the_codec` in crates/corral-wire/src/codec.rs), so passing both means
-Python and Rust agree byte for byte. Run with `python3 clients/python/test_corral_wire.py` or
-`python3 -m pytest clients/python`.
+Python and Rust agree byte for byte. The cryptography of the vectors is checked here with
+software nobody on the project wrote: the MACs with the PyPI package `blake3`, the grant's
+Ed25519 signature and keys with the PyPI package `cryptography`, never with corral's own code.
+
+Needs `pip install blake3 cryptography`. Run with `python3 clients/python/test_corral_wire.py`
+or `python3 -m pytest clients/python`.
 """
 
 import pathlib
@@ -11,12 +15,27 @@ import sys
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
+try:
+    import blake3
+    from cryptography.exceptions import InvalidSignature
+    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
+    from cryptography.hazmat.primitives.serialization import Encoding, PublicFormat
+except ImportError as e:  # pragma: no cover - a missing test dependency
+    raise SystemExit(f"test_corral_wire.py needs the PyPI packages blake3 and cryptography ({e}): pip install blake3 cryptography")
+
 import corral_wire as cw  # noqa: E402
 
 PROTOCOL_MD = pathlib.Path(__file__).resolve().parents[2] / "docs" / "protocol.md"
 
 S1 = dict(session_id="s1", episode_id="s1-e000", operator_id="alice", sent_at_ns=1_700_000_000_000_000_000)
 AT_NS = 1_700_000_000_000_000_000
+
+# The keys of the document's vectors (docs/protocol.md section 7).
+CAPABILITY = bytes(range(0x00, 0x20))
+EVENT_KEY = bytes(range(0x20, 0x40))
+REASSIGNED_CAPABILITY = b"\xaa" * 32
+COORDINATOR_SEED = b"\x01" * 32
+ARCHIVER_SEED = b"\x02" * 32
 
 
 def doc_vectors():
@@ -40,30 +59,56 @@ def doc_vectors():
 
 VECTORS = doc_vectors()
 
+
+def public_key(seed):
+    """The Ed25519 public key of a 32-byte seed, by `cryptography`."""
+    key = Ed25519PrivateKey.from_private_bytes(seed).public_key()
+    return key.public_bytes(Encoding.Raw, PublicFormat.Raw)
+
+
+def b3(data, key=None):
+    """BLAKE3 by the `blake3` package: plain, or keyed."""
+    return (blake3.blake3(data) if key is None else blake3.blake3(data, key=key)).digest()
+
+
 # The values here are the ones in `vector_values` of crates/corral-wire/src/codec.rs.
 ENCODED = {
-    "action-joint-efforts": lambda: cw.encode_action(seq=7, payload=cw.joint_efforts([0.5]), **S1),
-    "action-discrete": lambda: cw.encode_action(seq=8, payload=cw.discrete(1), **S1),
+    "action-joint-efforts": lambda: cw.encode_action(seq=7, payload=cw.joint_efforts([0.5]), capability=CAPABILITY, **S1),
+    "action-discrete": lambda: cw.encode_action(seq=8, payload=cw.discrete(1), capability=CAPABILITY, **S1),
     "action-end-effector-delta": lambda: cw.encode_action(
-        seq=9, payload=cw.end_effector_delta([0.25, 0.0, -0.125], [0.0, 0.0, 0.5], 1.0), **S1
+        seq=9,
+        payload=cw.end_effector_delta([0.25, 0.0, -0.125], [0.0, 0.0, 0.5], 1.0),
+        capability=CAPABILITY,
+        **S1,
     ),
     "action-end-effector-delta-no-gripper": lambda: cw.encode_action(
-        seq=10, payload=cw.end_effector_delta([0.25, 0.0, -0.125], [0.0, 0.0, 0.5]), **S1
+        seq=10, payload=cw.end_effector_delta([0.25, 0.0, -0.125], [0.0, 0.0, 0.5]), capability=CAPABILITY, **S1
     ),
     "action-joint-positions": lambda: cw.encode_action(
-        seq=11, payload=cw.joint_positions([0.0, -1.5]), **S1
+        seq=11, payload=cw.joint_positions([0.0, -1.5]), capability=CAPABILITY, **S1
     ),
-    "action-gripper": lambda: cw.encode_action(seq=12, payload=cw.gripper(0.75), **S1),
-    "session-control-start-episode": lambda: cw.encode_session_control("s1", "alice", "StartEpisode"),
-    "session-control-discard": lambda: cw.encode_session_control("s1", "alice", "Discard"),
-    "session-control-end-session": lambda: cw.encode_session_control("s1", "alice", "EndSession"),
-    "session-control-end-episode": lambda: cw.encode_session_control("s1", "alice", "EndEpisode"),
+    "action-gripper": lambda: cw.encode_action(seq=12, payload=cw.gripper(0.75), capability=CAPABILITY, **S1),
+    "session-control-start-episode": lambda: cw.encode_session_control("s1", "alice", "StartEpisode", 1, CAPABILITY),
+    "session-control-discard": lambda: cw.encode_session_control("s1", "alice", "Discard", 2, CAPABILITY),
+    "session-control-end-session": lambda: cw.encode_session_control("s1", "alice", "EndSession", 4, CAPABILITY),
+    "session-control-end-episode": lambda: cw.encode_session_control("s1", "alice", "EndEpisode", 3, CAPABILITY),
     "join": lambda: cw.encode_join("alice", "secret", "python", "0.1.0"),
 }
 
+# Vectors whose last 32 bytes are a MAC, and the key of that MAC.
+MAC_KEYS = {
+    **{name: CAPABILITY for name in VECTORS if name.startswith(("action-", "session-control-"))},
+    **{name: EVENT_KEY for name in VECTORS if name.startswith("session-event-")},
+}
 
-def _event(kind):
-    return {"session_id": "s1", "at_ns": AT_NS, "kind": kind}
+
+def _mac_of(name):
+    """The MAC the document lists at the end of vector `name`."""
+    return VECTORS[name][-32:]
+
+
+def _event(name, kind):
+    return {"session_id": "s1", "at_ns": AT_NS, "kind": kind, "mac": _mac_of(name)}
 
 
 PENDULUM = {
@@ -82,6 +127,7 @@ PENDULUM = {
         "names": ["hinge"],
     },
     "lockstep": False,
+    "capability": CAPABILITY,
 }
 
 CARTPOLE = {
@@ -95,7 +141,52 @@ CARTPOLE = {
     "max_episodes": 3,
     "action_space": {"kind": {"type": "Discrete", "n": 2}, "low": [], "high": [], "names": ["push"]},
     "lockstep": True,
+    "capability": b"\x55" * 32,
 }
+
+LIMITS = {"ends_at_ns": 1_700_001_800_000_000_000, "grace_s": 30.0, "warn_at_ns": 1_700_001_740_000_000_000}
+
+# The grant of session s1 (docs/protocol.md section 7, "Grants"), its hashes and keys computed
+# here with `blake3` and `cryptography`.
+GRANT = {
+    "operator_id": "alice",
+    "proficiency": "better",
+    "session_id": "s1",
+    "worker_id": "w1",
+    "task_id": "pendulum-swingup",
+    "embodiment": "pendulum",
+    "seed_base": 1000,
+    "max_episodes": 10,
+    "lockstep": False,
+    "control_rate_hz": 50.0,
+    "limits": LIMITS,
+    "env_options_hash": b3(b""),
+    "capability_hash": b3(CAPABILITY),
+    "event_key_hash": b3(EVENT_KEY),
+    "archiver_key": public_key(ARCHIVER_SEED),
+    "issued_at_ns": 1_700_000_000_000_000_000,
+    "expires_at_ns": 1_700_000_060_000_000_000,
+}
+
+# The signature is the document's: it is checked on its own in test_grant_signature_*.
+OPEN_SESSION = {
+    "assignment": PENDULUM,
+    "proficiency": "better",
+    "seed_base": 1000,
+    "limits": LIMITS,
+    "env_options": "",
+    "grant": {"grant": GRANT, "signer": public_key(COORDINATOR_SEED), "signature": VECTORS["grant-signature"]},
+    "event_key": EVENT_KEY,
+}
+
+
+def _reassigned_assignment():
+    """The assignment inside session-event-reassigned, its capability sealed here with
+    `blake3` (not with corral_wire): the new 32 × 0xaa XOR BLAKE3-keyed(s1's, domain ‖ "s3")."""
+    pad = b3(cw.REASSIGN_DOMAIN + b"s3", key=CAPABILITY)
+    sealed = bytes(a ^ b for a, b in zip(REASSIGNED_CAPABILITY, pad))
+    return {**PENDULUM, "session_id": "s3", "worker_id": "w2", "capability": sealed}
+
 
 DECODED = {
     "observation": (
@@ -149,46 +240,59 @@ DECODED = {
     "session-event-episode-started": (
         "SessionEvent",
         _event(
+            "session-event-episode-started",
             {
                 "type": "EpisodeStarted",
                 "episode_id": "s1-e000",
                 "instruction": "swing the pendulum up",
                 "seed": 42,
                 "index": 0,
-            }
+            },
         ),
     ),
     "session-event-episode-ended": (
         "SessionEvent",
-        _event({"type": "EpisodeEnded", "episode_id": "s1-e000", "outcome": "Success", "steps": 200}),
+        _event(
+            "session-event-episode-ended",
+            {"type": "EpisodeEnded", "episode_id": "s1-e000", "outcome": "Success", "steps": 200},
+        ),
     ),
     "session-event-warning": (
         "SessionEvent",
-        _event({"type": "Warning", "message": "session ends in 60 s"}),
+        _event("session-event-warning", {"type": "Warning", "message": "session ends in 60 s"}),
     ),
     "session-event-session-closed": (
         "SessionEvent",
-        _event({"type": "SessionClosed", "reason": "operator ended the session", "episodes_recorded": 2}),
+        _event(
+            "session-event-session-closed",
+            {"type": "SessionClosed", "reason": "operator ended the session", "episodes_recorded": 2},
+        ),
     ),
     "session-event-reassigned": (
         "SessionEvent",
-        _event({"type": "Reassigned", "assignment": {**PENDULUM, "session_id": "s3", "worker_id": "w2"}}),
+        _event("session-event-reassigned", {"type": "Reassigned", "assignment": _reassigned_assignment()}),
     ),
     "session-event-limits": (
         "SessionEvent",
-        _event({"type": "Limits", "ends_at_ns": 1_700_003_600_000_000_000, "grace_s": 30.0}),
+        _event("session-event-limits", {"type": "Limits", "ends_at_ns": 1_700_003_600_000_000_000, "grace_s": 30.0}),
     ),
     "join-reply-assigned": ("JoinReply", {"type": "Assigned", "value": PENDULUM}),
     "join-reply-assigned-discrete": ("JoinReply", {"type": "Assigned", "value": CARTPOLE}),
     "join-reply-refused": ("JoinReply", {"type": "Refused", "reason": "unknown operator"}),
     "join-reply-no-work": ("JoinReply", {"type": "NoWork", "reason": "no worker free", "retry": True}),
+    "open-session": ("OpenSession", OPEN_SESSION),
+    "archiver-hello": ("ArchiverHello", {"archiver_key": public_key(ARCHIVER_SEED), "software_version": "0.1.0"}),
     "ack": ("Ack", None),
     "refused": ("Refused", {"reason": "no episode running"}),
 }
 
+# Vectors that are bytes of their own, not framed messages; each is checked by its own test.
+BYTES = {"grant-signed-bytes", "grant-signature", "coordinator-public-key"}
+
 
 def test_every_vector_of_the_document_is_checked():
-    assert set(VECTORS) == set(ENCODED) | set(DECODED), sorted(set(VECTORS) ^ (set(ENCODED) | set(DECODED)))
+    checked = set(ENCODED) | set(DECODED) | BYTES
+    assert set(VECTORS) == checked, sorted(set(VECTORS) ^ checked)
 
 
 def test_encoders_produce_the_document_vectors():
@@ -200,6 +304,91 @@ def test_encoders_produce_the_document_vectors():
 def test_decoders_read_the_document_vectors():
     for name, (kind, value) in DECODED.items():
         assert cw.decode_message(VECTORS[name]) == (kind, value), name
+
+
+def test_macs_are_blake3_keyed_over_all_but_the_last_32_bytes():
+    assert len(MAC_KEYS) == 16, sorted(MAC_KEYS)
+    for name, key in MAC_KEYS.items():
+        data = VECTORS[name]
+        assert b3(data[:-32], key=key) == data[-32:], name
+        assert cw.verify(data, key), name
+        other = CAPABILITY if key == EVENT_KEY else EVENT_KEY
+        assert not cw.verify(data, other), name
+        # Any changed byte breaks it.
+        for i in (0, 2, len(data) // 2, len(data) - 33, len(data) - 1):
+            changed = bytearray(data)
+            changed[i] ^= 0x01
+            assert not cw.verify(bytes(changed), key), (name, i)
+
+
+def test_the_mac_is_the_last_field_of_authenticated_messages():
+    for name in MAC_KEYS:
+        if name.startswith("session-event-"):
+            continue
+        _, value = cw.decode_message(VECTORS[name])
+        assert value["mac"] == VECTORS[name][-32:], name
+    _, control = cw.decode_message(VECTORS["session-control-end-session"])
+    assert (control["command"], control["seq"]) == ("EndSession", 4)
+
+
+def test_reassigned_capability_unseals_to_the_new_one():
+    _, event = cw.decode_message(VECTORS["session-event-reassigned"])
+    assignment = event["kind"]["assignment"]
+    assert assignment["session_id"] == "s3"
+    sealed = assignment["capability"]
+    assert sealed != REASSIGNED_CAPABILITY
+    assert cw.unseal_capability(CAPABILITY, "s3", sealed) == REASSIGNED_CAPABILITY
+    # Sealing is its own inverse; another old capability or session id opens nothing.
+    assert cw.unseal_capability(CAPABILITY, "s3", REASSIGNED_CAPABILITY) == sealed
+    assert cw.unseal_capability(EVENT_KEY, "s3", sealed) != REASSIGNED_CAPABILITY
+    assert cw.unseal_capability(CAPABILITY, "s4", sealed) != REASSIGNED_CAPABILITY
+
+
+def test_coordinator_public_key_is_ed25519_of_seed_01():
+    assert VECTORS["coordinator-public-key"] == public_key(COORDINATOR_SEED)
+
+
+def test_grant_signed_bytes_are_the_domain_and_the_grant():
+    signed = VECTORS["grant-signed-bytes"]
+    assert signed.startswith(b"corral/v2 session grant\n")
+    assert cw.grant_signed_bytes(GRANT) == signed
+    # The same grant bytes sit inside open-session, after the assignment and the fields before
+    # the grant, and before signer and signature.
+    grant_bytes = signed[len(cw.GRANT_DOMAIN) :]
+    open_session = VECTORS["open-session"]
+    at = open_session.find(grant_bytes)
+    assert at > 0 and open_session.count(grant_bytes) == 1
+    tail = open_session[at + len(grant_bytes) :]
+    assert tail[:32] == public_key(COORDINATOR_SEED)
+    assert tail[32:40] == (64).to_bytes(8, "little")
+    assert tail[40:104] == VECTORS["grant-signature"]
+    assert tail[104:] == EVENT_KEY
+
+
+def test_grant_signature_verifies_with_cryptography():
+    signed = VECTORS["grant-signed-bytes"]
+    signature = VECTORS["grant-signature"]
+    assert len(signature) == 64
+    key = Ed25519PublicKey.from_public_bytes(VECTORS["coordinator-public-key"])
+    key.verify(signature, signed)  # raises InvalidSignature if not
+    # Ed25519 is deterministic: the key of seed 32 × 01 makes exactly this signature.
+    assert Ed25519PrivateKey.from_private_bytes(COORDINATOR_SEED).sign(signed) == signature
+    for bad_data, bad_signature in (
+        (signed[:-1] + bytes([signed[-1] ^ 1]), signature),
+        (signed, signature[:-1] + bytes([signature[-1] ^ 1])),
+        (signed[len(cw.GRANT_DOMAIN) :], signature),  # without the domain
+    ):
+        try:
+            key.verify(bad_signature, bad_data)
+        except InvalidSignature:
+            continue
+        raise AssertionError("a changed grant or signature verified")
+    try:
+        Ed25519PublicKey.from_public_bytes(public_key(ARCHIVER_SEED)).verify(signature, signed)
+    except InvalidSignature:
+        pass
+    else:
+        raise AssertionError("the grant verified under the archiver's key")
 
 
 def test_typed_decoders():
@@ -234,6 +423,8 @@ def _kind_of(data):
 
 def test_every_strict_prefix_is_truncated():
     for name, data in VECTORS.items():
+        if name in BYTES:
+            continue
         for cut in range(len(data)):
             want = "MissingHeader" if cut < 2 else "Truncated"
             assert _kind_of(data[:cut]) == want, (name, cut)
@@ -241,11 +432,14 @@ def test_every_strict_prefix_is_truncated():
 
 def test_rejections():
     ack = VECTORS["ack"]
+    assert ack[:2] == b"\x02\x00"
     assert _kind_of(ack + b"\x00") == "TrailingBytes"
-    assert _kind_of(b"\x02\x00" + ack[2:]) == "UnknownVersion"
-    assert _kind_of(b"\x01\x00" + (17).to_bytes(4, "little")) == "Malformed"
-    assert _kind_of(b"\x01\x00" + (6).to_bytes(4, "little")) == "Unsupported"
-    assert _kind_of(b"\x01\x00" + (16).to_bytes(4, "little")) == "Unsupported"  # Status
+    # A version 1 peer's frame, and a future version's.
+    assert _kind_of(b"\x01\x00" + ack[2:]) == "UnknownVersion"
+    assert _kind_of(b"\x03\x00" + ack[2:]) == "UnknownVersion"
+    assert _kind_of(b"\x02\x00" + (18).to_bytes(4, "little")) == "Malformed"
+    assert _kind_of(b"\x02\x00" + (6).to_bytes(4, "little")) == "Unsupported"
+    assert _kind_of(b"\x02\x00" + (16).to_bytes(4, "little")) == "Unsupported"  # Status
     # SessionEventKind tag 6 does not exist (5, Limits, is the last).
     event = bytearray(VECTORS["session-event-limits"][:28])
     event[24:28] = (6).to_bytes(4, "little")
@@ -255,19 +449,24 @@ def test_rejections():
     no_work[-1] = 2
     assert _kind_of(bytes(no_work)) == "Malformed"
     # Refused { reason } with invalid UTF-8.
-    bad = b"\x01\x00" + (14).to_bytes(4, "little") + (2).to_bytes(8, "little") + b"\xff\xfe"
+    bad = b"\x02\x00" + (14).to_bytes(4, "little") + (2).to_bytes(8, "little") + b"\xff\xfe"
     assert _kind_of(bad) == "Malformed"
     # A forged length prefix is truncation, without allocating what it claims.
-    forged = b"\x01\x00" + (14).to_bytes(4, "little") + (1 << 60).to_bytes(8, "little") + b"short"
+    forged = b"\x02\x00" + (14).to_bytes(4, "little") + (1 << 60).to_bytes(8, "little") + b"short"
     assert _kind_of(forged) == "Truncated"
 
 
 def test_encoders_refuse_what_does_not_fit():
     for bad in (
-        lambda: cw.encode_action(seq=-1, payload=cw.discrete(1), **S1),
-        lambda: cw.encode_action(seq=1, payload=cw.discrete(1 << 32), **S1),
-        lambda: cw.encode_action(seq=1, payload=cw.end_effector_delta([0.0], [0.0, 0.0, 0.0]), **S1),
-        lambda: cw.encode_session_control("s1", "alice", "Pause"),
+        lambda: cw.encode_action(seq=-1, payload=cw.discrete(1), capability=CAPABILITY, **S1),
+        lambda: cw.encode_action(seq=1, payload=cw.discrete(1 << 32), capability=CAPABILITY, **S1),
+        lambda: cw.encode_action(
+            seq=1, payload=cw.end_effector_delta([0.0], [0.0, 0.0, 0.0]), capability=CAPABILITY, **S1
+        ),
+        lambda: cw.encode_action(seq=1, payload=cw.discrete(1), capability=CAPABILITY[:31], **S1),
+        lambda: cw.encode_action(seq=1, payload=cw.discrete(1), capability=None, **S1),
+        lambda: cw.encode_session_control("s1", "alice", "Pause", 1, CAPABILITY),
+        lambda: cw.encode_session_control("s1", "alice", "StartEpisode", 1 << 64, CAPABILITY),
     ):
         try:
             bad()

@@ -20,10 +20,12 @@ generated inputs that are absent, such as the TLS certificates):
 * the bus: every client role (and every probe) connects only to the router Service, on the
   router's port and scheme (tcp/ or tls/); no peer mode, no multicast scouting, no listening
   client; the config files the pods mount say the same ([bus] mode "client", explicit because
-  a [bus] without `mode` is peer mode); under TLS every invocation finds the CA, certificate and
-  key of its identity, certificates carry the identity as common name, the router's names the
-  host clients dial, and the router's access control admits exactly the coordinator's
-  operators;
+  a [bus] without `mode` is peer mode); plain tcp/ beyond loopback only with `--insecure`
+  (or CORRAL_INSECURE), which is off wherever every link is tls/; under TLS every invocation
+  finds the CA, certificate and key of its identity (a worker's is `worker-<id>`, so each
+  worker has a fixed id and is no replica), certificates carry the identity as common name,
+  the router's names the host clients dial, and the router's access control admits exactly
+  the coordinator's operators and the workers that run;
 * the roles: single coordinator, archiver and router; worker ids from the pod name; the
   coordinator's state and the archiver's dataset on claims, the worker spool on a writable
   volume at least as large as spool_max_bytes; only the archiver mounts the dataset (the
@@ -84,17 +86,21 @@ CLIENT_ROLES = {"coordinator", "worker", "archiver", "gateway", "teleop", "bots"
 SERVER_ROLES = {"router"}
 ROLES = CLIENT_ROLES | SERVER_ROLES
 HEALTH_TARGETS = {"router", "coordinator", "archiver", "worker", "http"}
-# The TLS identity a role uses without --identity (crates/corral-cli/src/config.rs); probes
-# and `status` have none and must name one.
-DEFAULT_IDENTITY = {"router": "router", "coordinator": "coordinator", "worker": "worker",
-                    "archiver": "archiver", "gateway": "gateway"}
+# The TLS identity a role uses without --identity (crates/corral-cli/src/config.rs); a worker's
+# is `worker-<id>` (WORKER_PREFIX); probes and `status` have none and must name one.
+DEFAULT_IDENTITY = {"router": "router", "coordinator": "coordinator", "archiver": "archiver",
+                    "gateway": "gateway"}
+WORKER_PREFIX = "worker-"
+# Values CORRAL_INSECURE reads as on (clap's BoolishValueParser).
+TRUTHY = {"y", "yes", "t", "true", "on", "1"}
 # Flags that take a value (from crates/corral-cli/src/args.rs and gateway_cmd.rs), used to
 # read the arguments; with a binary its --help output is used instead.
 VALUE_FLAGS = {
     "config", "robots", "mode", "connect", "listen", "zenoh-config", "id", "capacity", "out",
     "timeout-s", "operator", "token", "skill", "style", "proficiency", "reaction-delay",
     "episodes", "mapping", "latency-warning-ms", "max-fps", "log", "replay", "dataset", "loop",
-    "max-connections", "tls-dir", "identity", "acl-operator", "path", "join-timeout-s",
+    "max-connections", "tls-dir", "identity", "acl-operator", "acl-worker", "path",
+    "join-timeout-s",
 }
 WORKLOAD_KINDS = {"Deployment", "StatefulSet", "DaemonSet", "Job", "Pod"}
 CLUSTER_SCOPED = {"Namespace", "ClusterRole", "ClusterRoleBinding", "PersistentVolume",
@@ -1193,7 +1199,7 @@ def check_invocation(s: Set, res: dict, c: dict, argv: list[str], bad,
         if tls_dirs and not uses_tls:
             bad(res, "tls-files", f"{what}: --tls-dir with plain tcp/ endpoints")
     for tls_dir in tls_dirs:
-        identity = (a.values("identity") or [None])[0] or DEFAULT_IDENTITY.get(a.role)
+        identity = (a.values("identity") or [None])[0] or default_identity(a)
         if not identity:
             bad(res, "tls-files", f"{what}: --tls-dir without --identity: `{a.title()}` has no "
                                   f"identity of its own")
@@ -1231,8 +1237,45 @@ def check_invocation(s: Set, res: dict, c: dict, argv: list[str], bad,
             bad(res, "probe-id", f"{what}: no --id, so it looks for the host name (the pod "
                                  f"name), but the worker's id is {ids[0] if ids else 'unset'}")
 
-    # Access control: the router admits the operators of the coordinator's registry.
-    if a.role == "router" and (a.has("access-control") or a.values("acl-operator")):
+    # Plain links beyond loopback need --insecure; with every link tls/ it stays off.
+    if bus_client or a.role == "router":
+        endpoints = a.values("connect") + (a.values("listen") if a.role == "router" else [])
+        if not a.values("connect") and config is not None:
+            endpoints += (config.get("bus") or {}).get("connect") or []
+        plain = [e for e in endpoints if in_the_clear_beyond_loopback(e)]
+        flag_on = a.has("insecure")
+        env_on = str((env.get("CORRAL_INSECURE") or {}).get("value", "")).lower() in TRUTHY
+        file_on = ((config or {}).get("bus") or {}).get("insecure") is True
+        if plain and not (flag_on or env_on or file_on):
+            bad(res, "insecure", f"{what}: {', '.join(plain)} is plain and not loopback: corral "
+                                 f"refuses it without --insecure (or CORRAL_INSECURE=true)")
+        if not plain and endpoints and all(e.startswith("tls/") for e in endpoints) and \
+                (flag_on or env_on or file_on):
+            bad(res, "insecure", f"{what}: --insecure (or CORRAL_INSECURE) is on although every "
+                                 f"link is tls/: a plain link would pass unnoticed")
+
+    # Under TLS a worker presents `worker-<id>`: its own certificate needs a fixed id.
+    if a.role == "worker" and tls_dirs:
+        ids = a.values("id")
+        identity = (a.values("identity") or [None])[0] or default_identity(a)
+        replicated = res.get("kind") in ("Deployment", "StatefulSet") and (
+            replicas_of(res) > 1 or any(
+                (h.get("spec") or {}).get("scaleTargetRef", {}).get("name") ==
+                res["metadata"]["name"] for h in s.of("HorizontalPodAutoscaler")))
+        if not ids or "$(" in ids[0] or replicated:
+            why = ("its pods are replicas of one template" if replicated else
+                   f"its id is {ids[0]!r}" if ids else "it has no --id")
+            bad(res, "worker-identity", f"{what}: under TLS each worker presents a certificate "
+                                        f"of its own (worker-<id>), so it needs a fixed --id "
+                                        f"and one pod: {why}")
+        elif identity != WORKER_PREFIX + ids[0]:
+            bad(res, "worker-identity", f"{what}: worker {ids[0]} presents {identity!r}: the "
+                                        f"router admits it only as {WORKER_PREFIX + ids[0]!r}")
+
+    # Access control: the router admits the operators of the coordinator's registry and the
+    # workers that run.
+    if a.role == "router" and (a.has("access-control") or a.values("acl-operator")
+                               or a.values("acl-worker")):
         if not tls_dirs or scheme != "tls":
             bad(res, "acl", f"{what}: --access-control needs --tls-dir and tls/ endpoints")
         ids = sorted({o.get("id") for o in ((config or {}).get("coordinator") or {})
@@ -1244,8 +1287,51 @@ def check_invocation(s: Set, res: dict, c: dict, argv: list[str], bad,
         elif theirs is not None and set(ids) != set(theirs):
             bad(res, "acl", f"{what}: the router admits {ids}, the coordinator's registry holds "
                             f"{sorted(theirs)}")
+        admitted = sorted({w for v in a.values("acl-worker") for w in v.split(",") if w})
+        running = sorted(running_worker_ids(s))
+        if not admitted:
+            bad(res, "acl", f"{what}: --access-control admits no worker (no --acl-worker)")
+        elif admitted != running:
+            bad(res, "acl", f"{what}: the router admits workers {admitted}, the workers that "
+                            f"run are {running}")
     if main:
         check_role_paths(s, res, c, a, config, config_path, bad, what)
+
+
+def default_identity(a: CorralArgs) -> str | None:
+    """The identity an invocation presents without --identity (None: it must name one)."""
+    if a.role == "worker":
+        ids = a.values("id")
+        return WORKER_PREFIX + ids[0] if ids else None
+    return DEFAULT_IDENTITY.get(a.role)
+
+
+def in_the_clear_beyond_loopback(endpoint: str) -> bool:
+    """As corral_bus decides: a Zenoh endpoint other than tls/ and unixsock-stream/ on an
+    address that is not loopback (127.0.0.0/8, ::1, localhost)."""
+    import ipaddress
+    scheme, sep, rest = endpoint.partition("/")
+    if not sep or scheme in ("tls", "unixsock-stream"):
+        return False
+    address = re.split(r"[?#]", rest, maxsplit=1)[0]
+    host = address[1:].split("]", 1)[0] if address.startswith("[") else address.rsplit(":", 1)[0]
+    if host.lower() == "localhost":
+        return False
+    try:
+        return not ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return True
+
+
+def running_worker_ids(s: Set) -> set[str]:
+    """The fixed ids (--id) of the worker workloads in the set."""
+    ids = set()
+    for w in s.workloads():
+        for c in (pod_spec(w) or {}).get("containers") or []:
+            a = parse_corral_args([str(x) for x in c.get("args") or []])
+            if a.role == "worker":
+                ids.update(a.values("id")[:1])
+    return ids
 
 
 def cert_info(pem: str) -> dict | None:
@@ -1764,7 +1850,7 @@ def smoke(args, report: Report) -> int:
         if gen.exists() and shutil.which("openssl") and (tree / "overlays" / "tls").is_dir():
             subprocess.run(["bash", str(gen), str(tree / "components" / "tls" / "certs"),
                             "--router-name", f"{ROUTER_SERVICE}.{NAMESPACE}.svc.cluster.local",
-                            "coordinator", "archiver", "worker", "gateway"],
+                            "coordinator", "archiver", "gateway", "worker-w1", "worker-w2"],
                            check=True, capture_output=True)
             targets.append((TLS, tree / "overlays" / "tls"))
         else:
@@ -1889,6 +1975,7 @@ Options:
           A full Zenoh JSON5 config file
       --tls-dir <TLS_DIR>    Mutual TLS: the directory of certificates
       --identity <IDENTITY>  This role's identity under --tls-dir
+      --insecure             Allow plain tcp/ beyond loopback [env: CORRAL_INSECURE=]
 """,
     "global": """      --config <CONFIG>  Configuration file (TOML) [env: CORRAL_CONFIG=]
   -v, --verbose...       More logging
@@ -1896,7 +1983,8 @@ Options:
   -h, --help             Print help
 """,
     "router": "      --access-control  Enforce corral's access control\n"
-              "      --acl-operator <ACL_OPERATORS>  Another operator id\n",
+              "      --acl-operator <ACL_OPERATORS>  Another operator id\n"
+              "      --acl-worker <ACL_WORKERS>  A worker id\n",
     "coordinator": "      --lockstep  Sessions run in lockstep\n",
     "worker": "      --id <ID>              Worker id\n      --capacity <CAPACITY>  Sessions\n",
     "archiver": "      --out <OUT>  Dataset directory\n",
@@ -2197,9 +2285,41 @@ def self_test(args) -> int:
             i = a.index("--tls-dir")
             del a[i:i + 2]
 
-        @case("TLS certificate missing from the Secret", "tls-files", "Deployment/worker", on=TLS)
+        @case("TLS certificate missing from the Secret", "tls-files", "StatefulSet/worker-w1",
+              on=TLS)
         def _(rs):
-            del find(rs, "Secret", "corral-tls")["data"]["worker-key.pem"]
+            del find(rs, "Secret", "corral-tls")["data"]["worker-w1-key.pem"]
+
+        @case("worker presenting another worker's certificate", "worker-identity",
+              "StatefulSet/worker-w2", on=TLS)
+        def _(rs):
+            container(rs, "StatefulSet", "worker-w2")["args"] += ["--identity", "worker-w1"]
+
+        @case("TLS workers as replicas of one pod", "worker-identity", "StatefulSet/worker-w1",
+              on=TLS)
+        def _(rs):
+            find(rs, "StatefulSet", "worker-w1")["spec"]["replicas"] = 2
+
+        @case("access control admitting a worker that does not run", "acl", "Deployment/router",
+              on=TLS)
+        def _(rs):
+            a = container(rs, "Deployment", "router")["args"]
+            a[a.index("--acl-worker") + 1] = "w1,w2,w9"
+
+        @case("access control without workers", "acl", "Deployment/router", on=TLS)
+        def _(rs):
+            a = container(rs, "Deployment", "router")["args"]
+            i = a.index("--acl-worker")
+            del a[i:i + 2]
+
+        @case("insecure left on under TLS", "insecure", "StatefulSet/coordinator", on=TLS)
+        def _(rs):
+            container(rs, "StatefulSet", "coordinator")["env"][0]["value"] = "true"
+
+        @case("plain tcp/ across the cluster without --insecure", "insecure",
+              "StatefulSet/archiver")
+        def _(rs):
+            container(rs, "StatefulSet", "archiver")["env"] = []
 
         @case("TLS probe without an identity", "tls-files", "StatefulSet/coordinator", on=TLS)
         def _(rs):

@@ -1,24 +1,27 @@
 #!/usr/bin/env bash
 # Makes a certificate authority and one certificate per identity for Zenoh over TLS with mutual
 # authentication (mTLS). The router's access control matches each connection by the common name
-# (CN) of its certificate, so the CN *is* the identity: `coordinator`, `archiver`, `worker`,
-# `gateway`, `router`, or an operator id.
+# (CN) of its certificate, so the CN *is* the identity: `coordinator`, `archiver`, `gateway`,
+# `admin`, `router`, `worker-<id>` for each worker, or an operator id.
 #
 #   deploy/tls/gen-certs.sh OUT_DIR [--router-name DNS_OR_IP]... [IDENTITY]...
 #
 # Writes OUT_DIR/ca.pem (+ ca-key.pem: keep it offline), and OUT_DIR/<identity>.pem +
-# <identity>-key.pem for `router` and every identity given (default: coordinator archiver worker
-# gateway alice bob carol). The router certificate is valid for localhost, 127.0.0.1, `router`
-# and every --router-name (the names clients dial). Existing files are kept: run it again with a
-# new identity to add one operator without touching the others. Certificates last 825 days.
+# <identity>-key.pem for `router` and every identity given (default: coordinator archiver
+# gateway admin worker-w1 worker-w2 worker-w3 alice bob carol). The router certificate is valid
+# for localhost, 127.0.0.1, `router` and every --router-name (the names clients dial). Existing
+# files are kept: run it again with a new identity to add one worker or operator without
+# touching the others. Certificates last 825 days; there is no revocation list (deploy/README.md,
+# "Revoking a certificate").
 set -euo pipefail
 
 usage() {
-  sed -n '2,13p' "$0" | sed 's/^# \{0,1\}//'
+  sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//'
   exit 2
 }
 
 [ $# -ge 1 ] || usage
+case "$1" in -h | --help | -*) usage ;; esac
 out="$1"
 shift
 router_names=(localhost router)
@@ -44,7 +47,7 @@ while [ $# -gt 0 ]; do
   esac
 done
 if [ ${#identities[@]} -eq 0 ]; then
-  identities=(coordinator archiver worker gateway alice bob carol)
+  identities=(coordinator archiver gateway admin worker-w1 worker-w2 worker-w3 alice bob carol)
 fi
 command -v openssl >/dev/null || { echo "gen-certs: openssl is not installed" >&2; exit 1; }
 

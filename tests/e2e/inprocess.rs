@@ -4,10 +4,11 @@
 
 use corral_bus::{Bus, Qos, keys};
 use corral_teleop::{BotConfig, run_bot};
+use corral_test_support::auth as sealed;
 use corral_test_support::{LocalStack, StackOptions, within};
 use corral_wire::Message;
 use corral_wire::teleop_to_coordinator::{Join, JoinReply};
-use corral_wire::teleop_to_worker::{Action, ActionPayload, ControlCommand, SessionControl};
+use corral_wire::teleop_to_worker::{ActionPayload, ControlCommand};
 use corral_wire::worker_to_teleop::SessionEventKind;
 
 use crate::checks::{Expect, check_dataset};
@@ -38,7 +39,7 @@ async fn malformed_bytes_everywhere_are_dropped_and_collection_goes_on() {
         }
     }
     for key in [
-        keys::COORDINATOR_JOIN,
+        keys::coordinator_join("alice").as_str(),
         keys::COORDINATOR_WORKER,
         keys::COORDINATOR_EPISODE,
         keys::ARCHIVER_COMMIT,
@@ -69,7 +70,7 @@ async fn malformed_bytes_everywhere_are_dropped_and_collection_goes_on() {
     // Unknown operator and bad token are refused.
     let r = client
         .query(
-            keys::COORDINATOR_JOIN,
+            &keys::coordinator_join("mallory"),
             &join("mallory", "x"),
             std::time::Duration::from_secs(5),
         )
@@ -81,7 +82,7 @@ async fn malformed_bytes_everywhere_are_dropped_and_collection_goes_on() {
     );
     let r = client
         .query(
-            keys::COORDINATOR_JOIN,
+            &keys::coordinator_join("alice"),
             &join("alice", "wrong"),
             std::time::Duration::from_secs(5),
         )
@@ -133,7 +134,11 @@ async fn invalid_and_stale_actions_never_reach_physics() {
     let bus = Bus::open(&stack.client()).await.unwrap();
     let t = std::time::Duration::from_secs(5);
     let Message::JoinReply(JoinReply::Assigned(a)) = bus
-        .query(keys::COORDINATOR_JOIN, &join("alice", "alice-token"), t)
+        .query(
+            &keys::coordinator_join("alice"),
+            &join("alice", "alice-token"),
+            t,
+        )
         .await
         .unwrap()
     else {
@@ -152,13 +157,9 @@ async fn invalid_and_stale_actions_never_reach_physics() {
         .publisher(&keys::session_action("alice", &sid), Qos::Teleop)
         .await
         .unwrap();
-    let control = Message::SessionControl(SessionControl {
-        session_id: sid.clone(),
-        operator_id: "alice".into(),
-        command: ControlCommand::StartEpisode,
-    });
+    let control = sealed::control(&a, 1, ControlCommand::StartEpisode);
     assert_eq!(
-        bus.query(&keys::session_control("alice", &sid), &control, t)
+        bus.query_bytes(&keys::session_control("alice", &sid), control, t)
             .await
             .unwrap(),
         Message::Ack
@@ -178,19 +179,11 @@ async fn invalid_and_stale_actions_never_reach_physics() {
         panic!()
     };
     assert_eq!(first.step, 0);
-    let send = |seq: u64, episode: &str, payload: ActionPayload| {
-        Message::Action(Action {
-            session_id: sid.clone(),
-            episode_id: episode.into(),
-            operator_id: "alice".into(),
-            seq,
-            sent_at_ns: corral_wire::unix_now_ns(),
-            payload,
-        })
-    };
+    let send =
+        |seq: u64, episode: &str, payload: ActionPayload| sealed::action(&a, episode, seq, payload);
     // One good action: step 1.
     actions
-        .put(&send(
+        .put_bytes(send(
             10,
             &episode_id,
             ActionPayload::JointEfforts(vec![0.5]),
@@ -221,8 +214,8 @@ async fn invalid_and_stale_actions_never_reach_physics() {
             ActionPayload::JointEfforts(vec![0.1]),
         ),
     ];
-    for m in &bad {
-        actions.put(m).await.unwrap();
+    for m in bad {
+        actions.put_bytes(m).await.unwrap();
         tokio::time::sleep(std::time::Duration::from_millis(50)).await;
     }
     // Republished observations (the worker's lockstep resend) may arrive, but never a step 2.
@@ -236,7 +229,7 @@ async fn invalid_and_stale_actions_never_reach_physics() {
     }
     // A good action still works afterwards.
     actions
-        .put(&send(
+        .put_bytes(send(
             16,
             &episode_id,
             ActionPayload::JointEfforts(vec![-0.5]),
@@ -255,13 +248,9 @@ async fn invalid_and_stale_actions_never_reach_physics() {
         }
     };
     assert_eq!(o.last_action_seq, Some(16));
-    let discard = Message::SessionControl(SessionControl {
-        session_id: sid.clone(),
-        operator_id: "alice".into(),
-        command: ControlCommand::Discard,
-    });
+    let discard = sealed::control(&a, 2, ControlCommand::Discard);
     assert_eq!(
-        bus.query(&keys::session_control("alice", &sid), &discard, t)
+        bus.query_bytes(&keys::session_control("alice", &sid), discard, t)
             .await
             .unwrap(),
         Message::Ack
@@ -290,40 +279,34 @@ async fn the_worker_enforces_session_time_limits_itself() {
     let t = std::time::Duration::from_secs(5);
     let open = |sid: &str, ends_in_ms: u64, grace_s: f64| {
         let now = corral_wire::unix_now_ns();
-        Message::OpenSession(OpenSession {
-            assignment: Assignment {
-                session_id: sid.into(),
-                operator_id: "alice".into(),
-                worker_id: "w1".into(),
-                task_id: "pendulum-swingup".into(),
-                embodiment: "pendulum".into(),
-                instruction: String::new(),
-                control_rate_hz: 20.0,
-                max_episodes: 5,
-                action_space: ActionSpace {
-                    kind: ActionKind::JointEfforts,
-                    low: vec![],
-                    high: vec![],
-                    names: vec![],
-                },
-                lockstep: false,
-            },
-            proficiency: "better".into(),
-            seed_base: 7,
-            limits: SessionLimits {
-                ends_at_ns: now + ends_in_ms * 1_000_000,
-                grace_s,
-                warn_at_ns: now + ends_in_ms * 1_000_000 / 2,
-            },
-            env_options: String::new(),
-        })
-    };
-    let start = |sid: &str| {
-        Message::SessionControl(SessionControl {
+        let assignment = Assignment {
             session_id: sid.into(),
             operator_id: "alice".into(),
-            command: ControlCommand::StartEpisode,
-        })
+            worker_id: "w1".into(),
+            task_id: "pendulum-swingup".into(),
+            embodiment: "pendulum".into(),
+            instruction: String::new(),
+            control_rate_hz: 20.0,
+            max_episodes: 5,
+            action_space: ActionSpace {
+                kind: ActionKind::JointEfforts,
+                low: vec![],
+                high: vec![],
+                names: vec![],
+            },
+            lockstep: false,
+            capability: [0; 32],
+        };
+        let limits = SessionLimits {
+            ends_at_ns: now + ends_in_ms * 1_000_000,
+            grace_s,
+            warn_at_ns: now + ends_in_ms * 1_000_000 / 2,
+        };
+        // Signed with the coordinator's key, as the coordinator would.
+        sealed::open_session(&stack.keys, &stack.keys.coordinator, assignment, 7, limits)
+    };
+    let start = |open: &OpenSession, seq: u64| {
+        sealed::control(&open.assignment, seq, ControlCommand::StartEpisode)
     };
 
     // 1. An episode running at the limit is cut when the grace period is over. The pendulum
@@ -333,8 +316,13 @@ async fn the_worker_enforces_session_time_limits_itself() {
         .subscribe_queue(&keys::session_event("alice", sid), 64)
         .await
         .unwrap();
+    let opened = open(sid, 1200, 0.6);
     let r = bus
-        .query(&keys::worker_control("w1"), &open(sid, 1200, 0.6), t)
+        .query(
+            &keys::worker_control("w1"),
+            &Message::OpenSession(opened.clone()),
+            t,
+        )
         .await
         .unwrap();
     assert!(
@@ -345,7 +333,7 @@ async fn the_worker_enforces_session_time_limits_itself() {
         "{r:?}"
     );
     assert_eq!(
-        bus.query(&keys::session_control("alice", sid), &start(sid), t)
+        bus.query_bytes(&keys::session_control("alice", sid), start(&opened, 1), t)
             .await
             .unwrap(),
         Message::Ack
@@ -397,15 +385,14 @@ async fn the_worker_enforces_session_time_limits_itself() {
         took >= std::time::Duration::from_millis(1700) && took < std::time::Duration::from_secs(5),
         "{took:?}"
     );
-    // The session is gone: its control key no longer answers.
-    assert!(
-        bus.query(
-            &keys::session_control("alice", sid),
-            &start(sid),
-            std::time::Duration::from_millis(500)
-        )
+    // The session is over: its control key answers that it is closed.
+    let after = bus
+        .query_bytes(&keys::session_control("alice", sid), start(&opened, 2), t)
         .await
-        .is_err()
+        .unwrap();
+    assert!(
+        matches!(&after, Message::Refused { reason } if reason.contains("closed")),
+        "{after:?}"
     );
 
     // 2. After the limit, no new episode starts.
@@ -415,7 +402,11 @@ async fn the_worker_enforces_session_time_limits_itself() {
         .await
         .unwrap();
     let r = bus
-        .query(&keys::worker_control("w1"), &open(sid, 300, 0.0), t)
+        .query(
+            &keys::worker_control("w1"),
+            &Message::OpenSession(open(sid, 300, 0.0)),
+            t,
+        )
         .await
         .unwrap();
     assert!(

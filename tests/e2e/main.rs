@@ -8,6 +8,8 @@
 //!   doubled.
 //! - `terminal`: the terminal client in a tmux pane (keys in, screen captured) and the
 //!   replay client, each recording a tagged episode.
+//! - `forgery`: every forgery of sessions, actions, control, events and counts that a fellow
+//!   operator or a compromised host could try, on plain TCP and over mutual TLS.
 //! - `checks`: the dataset assertions both share.
 
 // Tests unwrap by design.
@@ -15,6 +17,7 @@
 
 mod checks;
 mod faults;
+mod forgery;
 mod inprocess;
 mod kill9;
 mod multiprocess;

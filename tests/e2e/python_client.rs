@@ -1,11 +1,15 @@
-//! The Python client (`clients/python/corral_client.py`, on PyPI's `eclipse-zenoh` and the byte
-//! layout of `docs/protocol.md`) against a real system: coordinator, worker and archiver on a
-//! loopback router. It exists so the protocol stays speakable from Python, where most
-//! robot-learning users live: the client joins with an operator's token, drives the assigned
+//! The Python client (`clients/python/corral_client.py`, on PyPI's `eclipse-zenoh` and `blake3`
+//! and the byte layout of `docs/protocol.md`) against a real system: coordinator, worker and
+//! archiver on a loopback router. It exists so the protocol stays speakable from Python, where
+//! most robot-learning users live: the client joins with an operator's token, takes the session's
+//! capability from its `JoinReply`, MACs every action and control with it, drives the assigned
 //! pendulum episode with its scripted policy, and the episode must then be in the archive,
-//! tagged with that operator. A second run ends its episode early with `EndEpisode`.
+//! tagged with that operator. A worker drops anything whose MAC or sequence number is wrong, so
+//! a recorded episode whose every step carries one of the client's actions shows the client's
+//! MACs and counters right. A second run (a new process, so a new session) ends its episode
+//! early with `EndEpisode`.
 //!
-//! Skipped (with the reason printed) when `python3` cannot `import zenoh`, unless
+//! Skipped (with the reason printed) when `python3` cannot `import zenoh, blake3`, unless
 //! `CORRAL_REQUIRE_PYTHON` is set (as `.ci/run` does), where that is a failure.
 
 use std::path::Path;
@@ -15,22 +19,22 @@ use corral_dataset::DatasetReader;
 use corral_test_support::{LocalStack, StackOptions, within};
 use corral_wire::record::EpisodeOutcome;
 
-/// Whether `python3` with the `zenoh` module is available; panics instead under
+/// Whether `python3` with the `zenoh` and `blake3` modules is available; panics instead under
 /// `CORRAL_REQUIRE_PYTHON`.
 fn python_zenoh() -> bool {
     let have = std::process::Command::new("python3")
-        .args(["-c", "import zenoh"])
+        .args(["-c", "import zenoh, blake3"])
         .output()
         .is_ok_and(|o| o.status.success());
     if !have {
         assert!(
             std::env::var_os("CORRAL_REQUIRE_PYTHON").is_none(),
-            "CORRAL_REQUIRE_PYTHON is set but python3 with the `zenoh` module (PyPI \
-             eclipse-zenoh) is missing"
+            "CORRAL_REQUIRE_PYTHON is set but python3 with the `zenoh` and `blake3` modules \
+             (PyPI eclipse-zenoh, blake3) is missing"
         );
         eprintln!(
-            "skipped the Python client test: python3 cannot import zenoh \
-             (pip install 'eclipse-zenoh>=1.10,<1.11')"
+            "skipped the Python client test: python3 cannot import zenoh and blake3 \
+             (pip install eclipse-zenoh==1.10.2 blake3)"
         );
     }
     have

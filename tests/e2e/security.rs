@@ -1,7 +1,8 @@
 //! Mutual TLS and the router's access control, against the real roles.
 //!
 //! Certificates come from `deploy/tls/gen-certs.sh` (the script users run), the router enforces
-//! `corral_bus::security::access_control`, and every role presents its own certificate. Proved:
+//! `corral_bus::security::access_control` (an allow-list per identity on default deny), and
+//! every role presents its own certificate, each worker `worker-<id>`. Proved:
 //! - the whole protocol works through the filter: an operator collects episodes that are
 //!   committed and tagged with it (so the policy allows everything the roles need);
 //! - a client is refused without a certificate: plain TCP, TLS without a client certificate,
@@ -9,13 +10,20 @@
 //!   the deployment's certificate opens one;
 //! - an operator cannot publish into another operator's session, nor see another operator's
 //!   observations; an identity the policy does not know can do nothing;
-//! - a worker cannot take the coordinator's role.
+//! - wildcard queryables and subscribers (`corral/v1/*/commit`, `corral/v1/*/join`,
+//!   `corral/v1/**`, `corral/v1/coordinator/*`, `corral/v1/archiver/*`,
+//!   `corral/v1/worker/*/control`, `corral/v1/session/**`) declared by an operator, the
+//!   gateway, a worker and an unknown identity catch nothing while an operator collects: its
+//!   join reaches only the real coordinator, its sessions only the real worker, its episodes'
+//!   commits only the real archiver. This is the attack that defeated the older deny-list
+//!   policy, whose deny rules did not include such wider keys.
 //!
 //! Each refusal is checked next to the same operation allowed for the right identity, so a
 //! broken route cannot pass for a denial.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use corral_bus::{Bus, BusConfig, Qos, Queue, TlsConfig, keys};
@@ -26,7 +34,7 @@ use corral_wire::Message;
 use corral_wire::teleop_to_worker::{Action, ActionPayload};
 
 /// `deploy/tls/gen-certs.sh DIR IDENTITY…`.
-fn gen_certs(dir: &Path, identities: &[&str]) {
+pub(crate) fn gen_certs(dir: &Path, identities: &[&str]) {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../deploy/tls/gen-certs.sh");
     let out = Command::new("bash")
         .arg(&script)
@@ -42,6 +50,21 @@ fn gen_certs(dir: &Path, identities: &[&str]) {
     );
 }
 
+/// The stack over mutual TLS with the router's access control: alice and bob, worker `w1`, a
+/// plan of 2 pendulum episodes; certificates for its identities plus `extra`.
+async fn tls_stack(certs: &Path, data: &Path, extra: &[&str]) -> LocalStack {
+    let mut options = StackOptions::new(data);
+    options.plan = vec![("pendulum-swingup".into(), "pendulum".into(), 2, 20.0)];
+    options.tls = Some(certs.to_path_buf());
+    let mut identities = options.tls_identities();
+    identities.extend(extra.iter().map(|s| s.to_string()));
+    let identities: Vec<&str> = identities.iter().map(String::as_str).collect();
+    gen_certs(certs, &identities);
+    let stack = within(60, "the stack over mutual TLS", LocalStack::start(options)).await;
+    assert!(stack.endpoint.starts_with("tls/"), "{}", stack.endpoint);
+    stack
+}
+
 fn action(operator: &str, session: &str, seq: u64) -> Message {
     Message::Action(Action {
         session_id: session.into(),
@@ -50,6 +73,8 @@ fn action(operator: &str, session: &str, seq: u64) -> Message {
         seq,
         sent_at_ns: 0,
         payload: ActionPayload::JointEfforts(vec![0.5]),
+        // Unsealed: the router's filter must stop it before any worker could refuse it.
+        mac: [0; 32],
     })
 }
 
@@ -78,10 +103,11 @@ async fn opens(config: &BusConfig, secs: u64) -> bool {
             let Ok(bus) = Bus::open(&config).await else {
                 return false;
             };
-            // A client session may open before its first link: prove it reached the router.
+            // A client session may open before its first link: prove it reached the router
+            // (every caller is operator bob, who may ask for his own status).
             let reached = bus
                 .query(
-                    keys::COORDINATOR_STATUS,
+                    &keys::coordinator_status_of("bob"),
                     &Message::StatusRequest,
                     Duration::from_secs(secs),
                 )
@@ -102,24 +128,8 @@ async fn opens(config: &BusConfig, secs: u64) -> bool {
 async fn operators_are_confined_to_their_own_sessions_over_mutual_tls() {
     let tmp = tempfile::tempdir().unwrap();
     let certs = tmp.path().join("certs");
-    gen_certs(
-        &certs,
-        &[
-            "coordinator",
-            "archiver",
-            "worker",
-            "gateway",
-            "alice",
-            "bob",
-            "mallory",
-        ],
-    );
     let data = tmp.path().join("data");
-    let mut options = StackOptions::new(&data);
-    options.plan = vec![("pendulum-swingup".into(), "pendulum".into(), 2, 20.0)];
-    options.tls = Some(certs.clone());
-    let mut stack = within(60, "the stack over mutual TLS", LocalStack::start(options)).await;
-    assert!(stack.endpoint.starts_with("tls/"), "{}", stack.endpoint);
+    let mut stack = tls_stack(&certs, &data, &["mallory"]).await;
 
     eprintln!("security: 1. The real protocol");
     // 1. The real protocol passes the filter: alice collects two tagged episodes.
@@ -170,7 +180,7 @@ async fn operators_are_confined_to_their_own_sessions_over_mutual_tls() {
 
     eprintln!("security: 3. Actions");
     // 3. Actions: the worker's view of alice's and bob's sessions.
-    let worker = Bus::open(&stack.client_as("worker")).await.unwrap();
+    let worker = Bus::open(&stack.client_as("worker-w1")).await.unwrap();
     let mut alice_actions = worker
         .subscribe_queue(&keys::session_action("alice", "s-test"), 64)
         .await
@@ -260,50 +270,169 @@ async fn operators_are_confined_to_their_own_sessions_over_mutual_tls() {
         "alice received bob's observation"
     );
 
-    eprintln!("security: 5. Only the coordinator");
-    // 5. Only the coordinator holds the coordinator's role.
-    let impostor_key = format!("{}/coordinator/impostor", keys::ROOT);
-    let impostor = worker.queryable(&impostor_key, 4).await.unwrap();
-    let answer = tokio::spawn(async move {
-        while let Some(request) = impostor.recv().await {
-            let _ = request.reply(&Message::Ack).await;
-        }
-    });
-    let coordinator = Bus::open(&stack.client_as("coordinator")).await.unwrap();
-    let real_key = format!("{}/coordinator/genuine", keys::ROOT);
-    let genuine = coordinator.queryable(&real_key, 4).await.unwrap();
-    let answer_genuine = tokio::spawn(async move {
-        while let Some(request) = genuine.recv().await {
-            let _ = request.reply(&Message::Ack).await;
-        }
-    });
-    let asker = Bus::open(&stack.client_as("gateway")).await.unwrap();
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    let t = Duration::from_secs(3);
-    assert_eq!(
-        asker
-            .query(&real_key, &Message::StatusRequest, t)
-            .await
-            .unwrap(),
-        Message::Ack,
-        "the coordinator's own queryable does not answer"
-    );
-    assert!(
-        asker
-            .query(&impostor_key, &Message::StatusRequest, t)
-            .await
-            .is_err(),
-        "a worker answered on the coordinator's keys"
-    );
-    answer.abort();
-    answer_genuine.abort();
-    for b in [worker, alice, mallory, bob, coordinator, asker] {
+    for b in [worker, alice, mallory, bob] {
         b.close().await;
     }
 
     within(60, "stack shutdown", stack.stop()).await;
     let reader = DatasetReader::open(&data).unwrap();
     assert_eq!(reader.episodes().len(), 2);
+    assert!(reader.episodes().iter().all(|m| m.operator_id == "alice"));
+}
+
+/// What the declarations of one identity caught: one line per query or sample received.
+type Catch = Arc<Mutex<Vec<String>>>;
+
+/// Declares `key` as a queryable on `bus` and records every query that reaches it (without
+/// answering: a rogue that answered would also break the real protocol).
+async fn catch_queries(bus: &Bus, who: &str, key: &str, caught: &Catch) {
+    let queryable = bus.queryable(key, 64).await.unwrap();
+    let (who, key, caught) = (who.to_string(), key.to_string(), caught.clone());
+    tokio::spawn(async move {
+        while let Some(request) = queryable.recv().await {
+            let line = format!("{who}: queryable {key} got {}", request.message.kind());
+            caught.lock().unwrap().push(line);
+        }
+    });
+}
+
+/// Subscribes `bus` to `key` and records every sample (`who: subscriber KEY got KIND on
+/// SAMPLE-KEY`).
+async fn catch_samples(bus: &Bus, who: &str, key: &str, caught: &Catch) {
+    let mut queue = bus.subscribe_queue(key, 1024).await.unwrap();
+    let (who, key, caught) = (who.to_string(), key.to_string(), caught.clone());
+    tokio::spawn(async move {
+        while let Some(r) = queue.recv().await {
+            let line = format!(
+                "{who}: subscriber {key} got {} on {}",
+                r.message.kind(),
+                r.key
+            );
+            caught.lock().unwrap().push(line);
+        }
+    });
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn wildcard_queryables_and_subscribers_catch_nothing_over_mutual_tls() {
+    let tmp = tempfile::tempdir().unwrap();
+    let certs = tmp.path().join("certs");
+    let data = tmp.path().join("data");
+    let mut stack = tls_stack(&certs, &data, &["mallory", "admin"]).await;
+    let root = keys::ROOT;
+
+    eprintln!("security: rogues declare wildcards");
+    // An operator, the gateway, a worker (the real worker's own certificate: a stolen key)
+    // and an identity the policy does not know.
+    let rogues = ["bob", "gateway", "worker-w1", "mallory"];
+    let queryables = [
+        format!("{root}/*/commit"),
+        format!("{root}/*/join"),
+        format!("{root}/**"),
+        format!("{root}/coordinator/*"),
+        format!("{root}/archiver/*"),
+        format!("{root}/worker/*/control"),
+    ];
+    let subscribers = [format!("{root}/**"), format!("{root}/session/**")];
+    let caught: Catch = Arc::default();
+    let mut buses = Vec::new();
+    for who in rogues {
+        let bus = Bus::open(&stack.client_as(who)).await.unwrap();
+        for key in &queryables {
+            catch_queries(&bus, who, key, &caught).await;
+        }
+        for key in &subscribers {
+            catch_samples(&bus, who, key, &caught).await;
+        }
+        buses.push(bus);
+    }
+    // The same identities' own grants work, each on a session of its own (a session's own
+    // wildcards would catch its own traffic locally): the gateway may follow every session's
+    // events, a worker every session's actions, and bob may ask for status.
+    let seen: Catch = Arc::default();
+    let mut watchers = Vec::new();
+    for (who, key) in [
+        ("gateway", format!("{root}/session/*/*/event")),
+        ("worker-w1", format!("{root}/session/*/*/action")),
+    ] {
+        let bus = Bus::open(&stack.client_as(who)).await.unwrap();
+        catch_samples(&bus, who, &key, &seen).await;
+        watchers.push(bus);
+    }
+    let bob = Bus::open(&stack.client_as("bob")).await.unwrap();
+    // An operator may not put on an event key, even its own session's: events are the
+    // worker's word. Tried before alice's episodes, whose events the gateway must see.
+    let forged_key = keys::session_event("bob", "forged");
+    let forged = bob.publisher(&forged_key, Qos::Reliable).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    for _ in 0..3 {
+        forged.put(&Message::StatusRequest).await.unwrap();
+    }
+    // An operator asks for its own row; the admin for everyone's.
+    let status = |bus: &Bus, key: String| {
+        let bus = bus.clone();
+        async move {
+            bus.query(&key, &Message::StatusRequest, Duration::from_secs(5))
+                .await
+        }
+    };
+    assert!(
+        matches!(
+            status(&bob, keys::coordinator_status_of("bob")).await,
+            Ok(Message::Status(_))
+        ),
+        "bob's link is not up: the refusals below would prove nothing"
+    );
+
+    eprintln!("security: alice collects among the rogues");
+    // The real protocol: alice's join must reach the coordinator, her session the worker, her
+    // episodes' commits the archiver.
+    let mut bot = BotConfig::new("alice", "alice-token", stack.client_as("alice"));
+    bot.episodes = Some(2);
+    let report = within(120, "alice's bot", run_bot(bot, std::future::pending()))
+        .await
+        .unwrap();
+    assert_eq!(report.episodes.len(), 2, "{report:?}");
+    stack.wait_committed(2, 60).await;
+    let admin = Bus::open(&stack.client_as("admin")).await.unwrap();
+    match status(&admin, keys::COORDINATOR_STATUS.to_string()).await {
+        Ok(Message::Status(s)) => assert!(
+            s.plan.iter().map(|p| p.committed).sum::<u32>() >= 2,
+            "{s:?}"
+        ),
+        other => panic!("the coordinator did not answer the admin: {other:?}"),
+    }
+    tokio::time::sleep(Duration::from_millis(500)).await;
+
+    let seen = seen.lock().unwrap().clone();
+    assert!(
+        seen.iter().any(|l| l.starts_with("gateway:")),
+        "the gateway saw no session event: {seen:#?}"
+    );
+    assert!(
+        seen.iter().any(|l| l.starts_with("worker-w1:")),
+        "the worker identity saw no action: {seen:#?}"
+    );
+    assert!(
+        !seen.iter().any(|l| l.ends_with(&forged_key)),
+        "an operator published a session event: {seen:#?}"
+    );
+    let caught = caught.lock().unwrap().clone();
+    assert!(
+        caught.is_empty(),
+        "wildcard declarations caught traffic meant for the real roles:\n{caught:#?}"
+    );
+
+    for bus in buses.into_iter().chain(watchers).chain([bob, admin]) {
+        bus.close().await;
+    }
+    within(60, "stack shutdown", stack.stop()).await;
+    let reader = DatasetReader::open(&data).unwrap();
+    assert_eq!(
+        reader.episodes().len(),
+        2,
+        "the real archiver committed both"
+    );
     assert!(reader.episodes().iter().all(|m| m.operator_id == "alice"));
 }
 

@@ -49,10 +49,6 @@ use tokio::sync::oneshot;
 
 pub use check::check_structure;
 
-/// How the reason of a `Refused` reply to a commit starts when the episode was committed in
-/// quarantine (durable, kept, not counted), as opposed to refused and not stored.
-pub const QUARANTINED_PREFIX: &str = "quarantined:";
-
 /// Errors that stop the archiver.
 #[derive(Debug, Error)]
 pub enum ArchiverError {
@@ -90,6 +86,11 @@ pub struct ArchiverConfig {
     pub writer: WriterOptions,
     /// Thresholds of the validation gate (`[archiver.validation]`).
     pub gate: GateConfig,
+    /// The key that signs commit receipts. `None`: the file `key_path`, made on first start.
+    pub signing_key: Option<corral_wire::auth::SigningKey>,
+    /// Where the signing key is kept (0600). `None`: `<out_dir>.archiver.key`, beside the
+    /// dataset directory (never inside it, so a copied dataset does not carry the secret).
+    pub key_path: Option<PathBuf>,
 }
 
 impl ArchiverConfig {
@@ -100,7 +101,37 @@ impl ArchiverConfig {
             out_dir,
             writer: WriterOptions::default(),
             gate: GateConfig::default(),
+            signing_key: None,
+            key_path: None,
         }
+    }
+
+    /// Signs with `keys.archiver` (one process).
+    pub fn embedded(mut self, keys: &corral_wire::auth::EmbeddedKeys) -> ArchiverConfig {
+        self.signing_key = Some(keys.archiver.clone());
+        self
+    }
+
+    /// Where the signing key lives (see [`ArchiverConfig::key_path`]).
+    pub fn key_file(&self) -> PathBuf {
+        self.key_path.clone().unwrap_or_else(|| {
+            let mut name = self.out_dir.file_name().unwrap_or_default().to_os_string();
+            name.push(".archiver.key");
+            self.out_dir.with_file_name(name)
+        })
+    }
+
+    /// The signing key: given, or loaded from (made at) [`ArchiverConfig::key_file`].
+    pub fn resolve_signing_key(&self) -> Result<corral_wire::auth::SigningKey, ArchiverError> {
+        if let Some(key) = &self.signing_key {
+            return Ok(key.clone());
+        }
+        let path = self.key_file();
+        let (key, created) = corral_bus::keyfile::load_or_create_signing_key(&path)?;
+        if created {
+            tracing::info!(path = %path.display(), key = %corral_wire::auth::hex(&key.public()), "made the archiver's signing key");
+        }
+        Ok(key)
     }
 }
 
@@ -221,8 +252,10 @@ pub async fn run(
         .spawn(move || writer_thread(writer, &gate, jobs_rx))
         .map_err(|_| ArchiverError::WriterGone)?;
 
+    let key = config.resolve_signing_key()?;
     let bus = Bus::open(&config.bus).await?;
     let commits = bus.queryable(keys::ARCHIVER_COMMIT, 16).await?;
+    let announcer = tokio::spawn(announce_key(bus.clone(), key.public()));
     // The archiver also reports every commit to the coordinator (the worker does too; reports
     // are idempotent): an episode committed just before its worker died is still counted.
     let (reports, reports_rx) = tokio::sync::mpsc::channel(1024);
@@ -252,41 +285,73 @@ pub async fn run(
             continue;
         };
         let meta = record.meta.clone();
+        let receipt = |quarantined: bool| {
+            key.sign_receipt(corral_wire::auth::CommitReceipt {
+                episode_id: meta.episode_id.clone(),
+                session_id: meta.session_id.clone(),
+                operator_id: meta.operator_id.clone(),
+                task_id: meta.task_id.clone(),
+                embodiment: meta.embodiment.clone(),
+                outcome: meta.outcome,
+                success: meta.success,
+                length: meta.length,
+                quarantined,
+                at_ns: corral_wire::unix_now_ns(),
+            })
+        };
         if jobs_tx.send(Job::Commit(record, tx)).is_err() {
             failure = Some(ArchiverError::WriterGone);
             break;
         }
         match rx.await {
             Ok(Ok(archived)) => {
-                let (answer, committed) = match archived {
-                    Archived::Committed { written: true } => {
-                        report.committed += 1;
-                        tracing::info!(episode = %episode_id, "committed");
-                        (
-                            Message::CommitReply(CommitReply::Committed { episode_id }),
-                            true,
-                        )
-                    }
-                    Archived::Committed { written: false } => {
-                        report.duplicates += 1;
-                        (
-                            Message::CommitReply(CommitReply::AlreadyCommitted { episode_id }),
-                            true,
-                        )
-                    }
+                let (written, quarantined) = match &archived {
+                    Archived::Committed { written } => (*written, false),
                     Archived::Quarantined { written, reasons } => {
-                        if written {
-                            report.quarantined += 1;
-                        } else {
-                            report.duplicates += 1;
-                        }
                         tracing::warn!(episode = %episode_id, ?reasons, "committed in quarantine");
-                        let reason = format!(
-                            "{QUARANTINED_PREFIX} episode {episode_id} is committed to the \
-                             dataset in quarantine and does not count: {}",
-                            reasons.join("; ")
-                        );
-                        (Message::Refused { reason }, false)
+                        (*written, true)
+                    }
+                    Archived::Refused { .. } => (false, false),
+                };
+                let (answer, committed) = match archived {
+                    Archived::Committed { .. } | Archived::Quarantined { .. } => {
+                        let receipt = match receipt(quarantined) {
+                            Ok(r) => r,
+                            Err(e) => {
+                                // Durable, but unprovable: the worker keeps it and retries.
+                                tracing::error!(episode = %episode_id, error = %e, "cannot sign a receipt");
+                                let reason = format!("cannot sign a receipt: {e}");
+                                reply(
+                                    request,
+                                    Message::CommitReply(CommitReply::Failed {
+                                        episode_id,
+                                        reason,
+                                    }),
+                                )
+                                .await;
+                                continue;
+                            }
+                        };
+                        match (written, quarantined) {
+                            (true, false) => report.committed += 1,
+                            (true, true) => report.quarantined += 1,
+                            (false, _) => report.duplicates += 1,
+                        }
+                        if written && !quarantined {
+                            tracing::info!(episode = %episode_id, "committed");
+                        }
+                        let answer = if written {
+                            CommitReply::Committed {
+                                episode_id,
+                                receipt: receipt.clone(),
+                            }
+                        } else {
+                            CommitReply::AlreadyCommitted {
+                                episode_id,
+                                receipt: receipt.clone(),
+                            }
+                        };
+                        (Message::CommitReply(answer), Some(receipt))
                     }
                     Archived::Refused { reason } => {
                         report.refused += 1;
@@ -297,7 +362,11 @@ pub async fn run(
                         continue;
                     }
                 };
-                let report = corral_wire::worker_to_coordinator::EpisodeReport { meta, committed };
+                let report = corral_wire::worker_to_coordinator::EpisodeReport {
+                    committed: committed.as_ref().is_some_and(|r| !r.receipt.quarantined),
+                    meta,
+                    receipt: committed,
+                };
                 if reports.try_send(Message::EpisodeReport(report)).is_err() {
                     // The worker's own report still arrives; this one is the safety net.
                     tracing::warn!("coordinator report queue full; relying on the worker's report");
@@ -323,6 +392,7 @@ pub async fn run(
     }
     drop(commits);
     drop(reports);
+    announcer.abort();
     // Give the last reports a moment; the coordinator may already be gone at shutdown.
     let _ = tokio::time::timeout(std::time::Duration::from_secs(2), reporter).await;
     bus.close().await;
@@ -371,6 +441,56 @@ fn writer_thread(mut writer: DatasetWriter, gate: &GateConfig, jobs: std_mpsc::R
     // Channel closed without Finish: finish anyway so the shard gets its footer.
     if let Err(e) = writer.finish() {
         tracing::error!(error = %e, "finishing the dataset");
+    }
+}
+
+/// Announces the receipt key to the coordinator until it answers, and again whenever a
+/// coordinator (re)appears.
+async fn announce_key(bus: Bus, key: corral_wire::auth::Key32) {
+    let hello = Message::ArchiverHello(corral_wire::worker_to_coordinator::ArchiverHello {
+        archiver_key: key,
+        software_version: corral_wire::SOFTWARE_VERSION.to_string(),
+    });
+    let watch = match bus.watch_alive(keys::ALIVE_COORDINATOR).await {
+        Ok(w) => w,
+        Err(e) => {
+            tracing::error!(error = %e, "cannot watch the coordinator's presence; its key is not announced");
+            return;
+        }
+    };
+    loop {
+        match watch.recv().await {
+            Some(corral_bus::Presence::Joined(_)) => {}
+            Some(corral_bus::Presence::Left(_)) => continue,
+            None => return,
+        }
+        let mut backoff = std::time::Duration::from_millis(100);
+        loop {
+            match bus
+                .query(
+                    keys::COORDINATOR_ARCHIVER,
+                    &hello,
+                    std::time::Duration::from_secs(2),
+                )
+                .await
+            {
+                Ok(Message::Ack) => {
+                    tracing::info!("receipt key announced to the coordinator");
+                    break;
+                }
+                Ok(Message::Refused { reason }) => {
+                    tracing::error!(%reason, "the coordinator does not trust this archiver's key; its commits will not count");
+                    break;
+                }
+                Ok(other) => tracing::warn!(
+                    reply = other.kind(),
+                    "unexpected reply to the archiver hello"
+                ),
+                Err(e) => tracing::debug!(error = %e, "coordinator not answering yet"),
+            }
+            tokio::time::sleep(backoff).await;
+            backoff = (backoff * 2).min(std::time::Duration::from_secs(2));
+        }
     }
 }
 

@@ -4,14 +4,31 @@
 /// Prefix of every corral key; the version moves with [`corral_wire::PROTOCOL_VERSION`].
 pub const ROOT: &str = "corral/v1";
 
-/// Query: operator → coordinator, `Join` → `JoinReply`.
-pub const COORDINATOR_JOIN: &str = "corral/v1/coordinator/join";
+/// Query: operator → coordinator, `Join` → `JoinReply`, on the operator's own join key: the
+/// router's access control lets an operator's certificate ask only its own, so a token is only
+/// good with its operator's certificate (the coordinator checks the key names the `Join`'s
+/// operator).
+pub fn coordinator_join(operator_id: &str) -> String {
+    format!("{ROOT}/coordinator/join/{operator_id}")
+}
+/// Key expression of every operator's join key (the coordinator's queryable).
+pub const COORDINATOR_JOINS: &str = "corral/v1/coordinator/join/*";
 /// Query: worker → coordinator, `WorkerHello` → `Ack`.
 pub const COORDINATOR_WORKER: &str = "corral/v1/coordinator/worker";
 /// Query: worker → coordinator, `EpisodeReport` → `Ack`.
 pub const COORDINATOR_EPISODE: &str = "corral/v1/coordinator/episode";
-/// Query: any client → coordinator, `StatusRequest` → `Status`.
+/// Query: any client → coordinator, `StatusRequest` → `Status`: every operator's row (for
+/// administrators; over TLS the router lets only the `admin` and infrastructure identities ask).
 pub const COORDINATOR_STATUS: &str = "corral/v1/coordinator/status";
+
+/// Query: operator → coordinator, `StatusRequest` → `Status` with that operator's row only.
+pub fn coordinator_status_of(operator_id: &str) -> String {
+    format!("{ROOT}/coordinator/status/{operator_id}")
+}
+/// Key expression of every operator's status key (the coordinator's queryable).
+pub const COORDINATOR_STATUSES: &str = "corral/v1/coordinator/status/*";
+/// Query: archiver → coordinator: the archiver announces the key it signs commits with.
+pub const COORDINATOR_ARCHIVER: &str = "corral/v1/coordinator/archiver";
 /// Query: worker → archiver, `EpisodeRecord` → `CommitReply`.
 pub const ARCHIVER_COMMIT: &str = "corral/v1/archiver/commit";
 

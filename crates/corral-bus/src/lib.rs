@@ -19,6 +19,7 @@
 pub mod bench;
 mod config;
 mod error;
+pub mod keyfile;
 pub mod keys;
 pub mod security;
 
@@ -35,7 +36,7 @@ use zenoh::sample::SampleKind;
 
 pub use config::{BusConfig, Mode, free_tcp_endpoint};
 pub use error::BusError;
-pub use security::TlsConfig;
+pub use security::{Identities, TlsConfig};
 
 /// How a publisher treats its traffic.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -133,7 +134,14 @@ impl std::fmt::Debug for Bus {
 impl Bus {
     /// Opens a Zenoh session as configured.
     pub async fn open(config: &BusConfig) -> Result<Bus, BusError> {
-        let zconfig = config.to_zenoh()?;
+        let (zconfig, exposed) = config.to_zenoh_and_exposed()?;
+        if !exposed.is_empty() {
+            tracing::warn!(
+                endpoints = %exposed.join(", "),
+                "insecure: these links are neither authenticated nor encrypted; anyone on \
+                 their network can read and forge every message (use tls/ endpoints)"
+            );
+        }
         let session = zenoh::open(zconfig).await.map_err(|e| BusError::Open {
             detail: e.to_string(),
         })?;
@@ -261,6 +269,65 @@ impl Bus {
                 detail,
             }),
             None => Err(BusError::NoReply {
+                key: key.to_string(),
+                timeout_ms: u64::try_from(timeout.as_millis()).unwrap_or(u64::MAX),
+            }),
+        }
+    }
+
+    /// Sends a query (already encoded) to every matching queryable (not only the best-matching one) and returns
+    /// the first decoded reply that `accept` takes, or, if none does, the last decoded reply:
+    /// for answers that prove themselves (signed commit receipts), so that an impostor's
+    /// queryable can neither answer in the real one's place nor hide it. Replies `accept`
+    /// refuses are logged once per key.
+    pub async fn query_accepting(
+        &self,
+        key: &str,
+        payload: Vec<u8>,
+        timeout: Duration,
+        mut accept: impl FnMut(&Message) -> Result<(), String>,
+    ) -> Result<Message, BusError> {
+        let replies = self
+            .session
+            .get(key.to_string())
+            .payload(payload)
+            .target(zenoh::query::QueryTarget::All)
+            .congestion_control(CongestionControl::Block)
+            .timeout(timeout)
+            .await
+            .map_err(declare_error("query", key))?;
+        let mut unaccepted = None;
+        let mut last_bad = None;
+        while let Ok(reply) = replies.recv_async().await {
+            match reply.into_result() {
+                Ok(sample) => match decode(&sample.payload().to_bytes()) {
+                    Ok(message) => match accept(&message) {
+                        Ok(()) => return Ok(message),
+                        Err(why) => {
+                            self.bad_input.record(key, &why);
+                            unaccepted = Some(message);
+                        }
+                    },
+                    Err(e) => {
+                        self.bad_input.record(key, &e);
+                        last_bad = Some(e.to_string());
+                    }
+                },
+                Err(err) => {
+                    last_bad = Some(format!(
+                        "error reply: {}",
+                        String::from_utf8_lossy(&err.payload().to_bytes())
+                    ));
+                }
+            }
+        }
+        match (unaccepted, last_bad) {
+            (Some(message), _) => Ok(message),
+            (None, Some(detail)) => Err(BusError::BadReply {
+                key: key.to_string(),
+                detail,
+            }),
+            (None, None) => Err(BusError::NoReply {
                 key: key.to_string(),
                 timeout_ms: u64::try_from(timeout.as_millis()).unwrap_or(u64::MAX),
             }),
@@ -472,6 +539,11 @@ pub struct Request {
 }
 
 impl Request {
+    /// The key expression the query was sent on.
+    pub fn key(&self) -> &str {
+        self.query.key_expr().as_str()
+    }
+
     /// Replies with a message.
     pub async fn reply(self, message: &Message) -> Result<(), BusError> {
         let key = self.query.key_expr().clone();

@@ -38,7 +38,8 @@ pub enum Command {
     Worker(WorkerArgs),
     /// The archiver.
     Archiver(ArchiverArgs),
-    /// A teleop client (today: the scripted operator, `--bot`).
+    /// A teleop client: the terminal client by default (keyboard, `--gamepad` too), the scripted
+    /// operator with `--bot`, or a recorded episode's commands with `--replay`.
     Teleop(TeleopArgs),
     /// Dataset tools.
     #[command(subcommand)]
@@ -59,6 +60,8 @@ pub enum Command {
     Bots(crate::bots_cmd::BotsArgs),
     /// Check that a role is up (container health checks): exit 0 if healthy.
     Health(crate::health_cmd::HealthArgs),
+    /// Manage the operator registry file: add (prints a new token once), list, revoke, rotate.
+    Operators(crate::operators_cmd::OperatorsArgs),
 }
 
 /// How a role joins the bus; every flag overrides the config file's `[bus]`.
@@ -84,9 +87,14 @@ pub struct BusArgs {
     #[arg(long)]
     pub tls_dir: Option<PathBuf>,
     /// This role's identity under --tls-dir: its certificate's common name. Default: the role
-    /// (router, coordinator, worker, archiver, gateway) or the operator id.
+    /// (router, coordinator, archiver, gateway), `worker-<id>` for a worker, or the operator id.
     #[arg(long)]
     pub identity: Option<String>,
+    /// Allow plain tcp/ (or udp/) endpoints beyond loopback (127.0.0.0/8, ::1, localhost).
+    /// Such links are neither authenticated nor encrypted: anyone on the network can read and
+    /// forge every message. Without this flag they are refused; use tls/ with --tls-dir.
+    #[arg(long, env = "CORRAL_INSECURE", value_parser = clap::builder::BoolishValueParser::new())]
+    pub insecure: bool,
 }
 
 #[derive(Debug, Args)]
@@ -130,27 +138,44 @@ pub struct UpArgs {
 pub struct RouterArgs {
     #[command(flatten)]
     pub bus: BusArgs,
-    /// Enforce corral's access control (needs --tls-dir and tls/ endpoints): each operator of
-    /// the config file's registry may use only its own sessions' keys, and only the
-    /// coordinator and the archiver may hold their roles.
+    /// Enforce corral's access control (needs --tls-dir and tls/ endpoints): an allow-list per
+    /// identity; each operator of the config file's registry may use only its own sessions'
+    /// keys, each worker of --acl-worker only its own control key, and only the coordinator
+    /// and the archiver may hold their roles.
     #[arg(long)]
     pub access_control: bool,
     /// Another operator id to admit under --access-control (repeatable), besides the
     /// registry's.
     #[arg(long = "acl-operator")]
     pub acl_operators: Vec<String>,
+    /// A worker id to admit under --access-control (repeatable, or comma-separated): worker ID
+    /// presents the certificate `worker-ID`. At least one is needed.
+    #[arg(long = "acl-worker", value_delimiter = ',')]
+    pub acl_workers: Vec<String>,
 }
 
-#[derive(Debug, Args)]
+#[derive(Debug, Args, Default)]
 pub struct CoordinatorArgs {
     #[command(flatten)]
     pub bus: BusArgs,
     /// Sessions run in lockstep (scripted operators).
     #[arg(long)]
     pub lockstep: bool,
+    /// The file of the key that signs session grants (0600; made on first start). Default:
+    /// `coordinator.key` beside the state database.
+    #[arg(long)]
+    pub key: Option<PathBuf>,
+    /// Count only commits whose receipts this archiver key signed (64 hex digits, or a file
+    /// holding them; `corral archiver --print-key`). Default: the first key an archiver
+    /// announces, pinned beside the signing key.
+    #[arg(long)]
+    pub archiver_key: Option<String>,
+    /// Print the public key of the grant-signing key (for workers' --coordinator-key) and exit.
+    #[arg(long)]
+    pub print_key: bool,
 }
 
-#[derive(Debug, Args)]
+#[derive(Debug, Args, Default)]
 pub struct WorkerArgs {
     #[command(flatten)]
     pub bus: BusArgs,
@@ -160,15 +185,28 @@ pub struct WorkerArgs {
     /// Sessions hosted at once.
     #[arg(long)]
     pub capacity: Option<u32>,
+    /// Open sessions only for grants this coordinator key signed (64 hex digits, or a file
+    /// holding them; `corral coordinator --print-key`). Default: the key of the first grant,
+    /// pinned in the spool directory.
+    #[arg(long)]
+    pub coordinator_key: Option<String>,
 }
 
-#[derive(Debug, Args)]
+#[derive(Debug, Args, Default)]
 pub struct ArchiverArgs {
     #[command(flatten)]
     pub bus: BusArgs,
     /// Dataset directory.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// The file of the key that signs commit receipts (0600; made on first start). Default:
+    /// `<out>.archiver.key`, beside the dataset directory.
+    #[arg(long)]
+    pub key: Option<PathBuf>,
+    /// Print the public key of the receipt-signing key (for the coordinator's --archiver-key)
+    /// and exit.
+    #[arg(long)]
+    pub print_key: bool,
 }
 
 #[derive(Debug, Args)]

@@ -71,8 +71,70 @@ pub async fn run(args: BenchArgs) -> anyhow::Result<()> {
     }
 }
 
+/// What authentication costs per message, measured on `action` (an action of the task):
+/// sealing it (the client), verifying it (the worker), and checking a session grant (the
+/// worker, once per session). Medians over `n` runs each, µs.
+fn auth_cost(action: &Message, n: usize) -> anyhow::Result<(f64, f64, f64)> {
+    use corral_wire::auth;
+    let key = [7u8; 32];
+    let median = |mut v: Vec<Duration>| {
+        v.sort();
+        v.get(v.len() / 2)
+            .map_or(f64::NAN, |d| d.as_secs_f64() * 1e6)
+    };
+    let mut sealed = action.clone();
+    let mut seal = Vec::with_capacity(n);
+    let mut verify = Vec::with_capacity(n);
+    for _ in 0..n {
+        let t = std::time::Instant::now();
+        let bytes = auth::seal(&mut sealed, &key)?;
+        seal.push(t.elapsed());
+        // The worker's side: decode is done anyway; the cost is the check.
+        let received = corral_wire::decode(&bytes)?;
+        let t = std::time::Instant::now();
+        auth::verify(&received, &key)?;
+        verify.push(t.elapsed());
+    }
+    let signer = auth::SigningKey::from_seed([1; 32]);
+    let grant = signer.sign_grant(auth::SessionGrant {
+        operator_id: "bench".into(),
+        proficiency: "better".into(),
+        session_id: "s1765728000000-1".into(),
+        worker_id: "bench-worker".into(),
+        task_id: "pendulum-swingup".into(),
+        embodiment: "pendulum".into(),
+        seed_base: 1,
+        max_episodes: 4,
+        lockstep: true,
+        control_rate_hz: 20.0,
+        limits: corral_wire::coordinator_to_worker::SessionLimits::NONE,
+        env_options_hash: auth::hash(b""),
+        capability_hash: auth::hash(&key),
+        event_key_hash: auth::hash(&key),
+        archiver_key: signer.public(),
+        issued_at_ns: 0,
+        expires_at_ns: u64::MAX,
+    })?;
+    let mut check = Vec::with_capacity(n / 10 + 1);
+    for _ in 0..n / 10 + 1 {
+        let t = std::time::Instant::now();
+        grant.verify(&signer.public())?;
+        check.push(t.elapsed());
+    }
+    Ok((median(seal), median(verify), median(check)))
+}
+
 /// Encoded sizes of one action and one observation of `task`, as the worker would send them.
 pub(crate) fn payload_sizes(task: &str) -> anyhow::Result<(usize, usize)> {
+    let (action, obs) = sample_messages(task)?;
+    Ok((
+        corral_wire::encode(&action)?.len(),
+        corral_wire::encode(&obs)?.len(),
+    ))
+}
+
+/// One action and one observation of `task`, as client and worker would send them.
+fn sample_messages(task: &str) -> anyhow::Result<(Message, Message)> {
     let mut env = corral_sim::make_env(task)?;
     let observed = env.reset(1);
     let spec = env.spec().clone();
@@ -89,6 +151,7 @@ pub(crate) fn payload_sizes(task: &str) -> anyhow::Result<(usize, usize)> {
         seq: 1,
         sent_at_ns: corral_wire::unix_now_ns(),
         payload: bot.act(&observed),
+        mac: [0; 32],
     });
     let obs = Message::Observation(Observation {
         session_id: "s1765728000000-1".into(),
@@ -105,15 +168,13 @@ pub(crate) fn payload_sizes(task: &str) -> anyhow::Result<(usize, usize)> {
         done: false,
         objects: observed.objects,
     });
-    Ok((
-        corral_wire::encode(&action)?.len(),
-        corral_wire::encode(&obs)?.len(),
-    ))
+    Ok((action, obs))
 }
 
 async fn rtt(samples: usize, task: &str) -> anyhow::Result<()> {
     let samples = samples.max(10);
     let (action_bytes, obs_bytes) = payload_sizes(task)?;
+    let (seal, verify, grant) = auth_cost(&sample_messages(task)?.0, 10_000)?;
     let endpoint = corral_bus::free_tcp_endpoint()?;
     let router = Bus::open(&BusConfig::router(vec![endpoint.clone()])).await?;
     let client = || BusConfig::client(vec![endpoint.clone()]);
@@ -139,12 +200,10 @@ async fn rtt(samples: usize, task: &str) -> anyhow::Result<()> {
     let stop = CancellationToken::new();
     let stop_worker = CancellationToken::new();
     let dir = tempdir()?;
-    let env = corral_sim::make_env(task)?;
-    let spec = env.spec().clone();
-    let _ = spec;
     let plan = crate::up::plan_for(&crate::up::task_mix(&[task.to_string()])?, 1_000_000)?;
+    let keys = corral_wire::auth::EmbeddedKeys::generate().context("while making keys")?;
     let archiver = tokio::spawn(corral_archiver::run(
-        corral_archiver::ArchiverConfig::new(client(), dir.clone()),
+        corral_archiver::ArchiverConfig::new(client(), dir.clone()).embedded(&keys),
         stop.clone().cancelled_owned(),
     ));
     let mut ccfg = CoordinatorConfig::new(
@@ -154,6 +213,7 @@ async fn rtt(samples: usize, task: &str) -> anyhow::Result<()> {
     );
     ccfg.episodes_per_session = 4;
     ccfg.lockstep = true;
+    ccfg.embedded(&keys);
     // The benchmark re-joins for as long as it needs samples: no fatigue limits.
     ccfg.limits = corral_coordinator::LimitsConfig::UNLIMITED;
     let coordinator = tokio::spawn(corral_coordinator::run(
@@ -162,6 +222,7 @@ async fn rtt(samples: usize, task: &str) -> anyhow::Result<()> {
         None,
     ));
     let mut wcfg = corral_worker::WorkerConfig::new("bench-worker", client());
+    wcfg.embedded(&keys);
     wcfg.capacity = 1;
     let worker = tokio::spawn(corral_worker::run(
         wcfg,
@@ -230,6 +291,10 @@ async fn rtt(samples: usize, task: &str) -> anyhow::Result<()> {
         "ratio corral/raw: p50 {:.2}× (target ≤ 1.5×), p99 {:.2}× (target ≤ 2×)",
         c50 / r50,
         c99 / r99
+    );
+    println!(
+        "authentication, measured on this task's action in this run: seal (client) p50 {seal:.2} µs + verify (worker) p50 {verify:.2} µs = {:.2} µs per action (target ≤ 5 µs); session grant check p50 {grant:.1} µs, once per session",
+        seal + verify
     );
     println!(
         "  corral by phase: first {EPISODE_START_STEPS} steps of an episode p50 {:.0} p99 {:.0} µs (n {}); later steps p50 {:.0} p99 {:.0} µs (n {})",

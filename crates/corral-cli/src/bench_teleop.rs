@@ -80,8 +80,9 @@ pub async fn run(args: BenchTeleopArgs) -> anyhow::Result<()> {
         &crate::up::task_mix(std::slice::from_ref(&args.task))?,
         1_000_000,
     )?;
+    let keys = corral_wire::auth::EmbeddedKeys::generate().context("while making keys")?;
     let archiver = tokio::spawn(corral_archiver::run(
-        corral_archiver::ArchiverConfig::new(client(), dir.clone()),
+        corral_archiver::ArchiverConfig::new(client(), dir.clone()).embedded(&keys),
         stop.clone().cancelled_owned(),
     ));
     let operators = ["direct", "terminal", "web"]
@@ -91,6 +92,7 @@ pub async fn run(args: BenchTeleopArgs) -> anyhow::Result<()> {
     let mut ccfg = CoordinatorConfig::new(client(), operators, plan);
     ccfg.episodes_per_session = 1000;
     ccfg.lockstep = true;
+    ccfg.embedded(&keys);
     ccfg.limits = corral_coordinator::LimitsConfig::UNLIMITED;
     let coordinator = tokio::spawn(corral_coordinator::run(
         ccfg,
@@ -98,6 +100,7 @@ pub async fn run(args: BenchTeleopArgs) -> anyhow::Result<()> {
         None,
     ));
     let mut wcfg = corral_worker::WorkerConfig::new("bench-worker", client());
+    wcfg.embedded(&keys);
     wcfg.capacity = 2;
     let worker = tokio::spawn(corral_worker::run(
         wcfg,

@@ -13,8 +13,9 @@ use crate::args::{ArchiverArgs, BusArgs, CoordinatorArgs, RouterArgs, TeleopArgs
 
 /// Where roles connect when nothing says otherwise.
 pub const DEFAULT_ROUTER: &str = "tcp/127.0.0.1:7447";
-/// Where the router listens when nothing says otherwise.
-pub const DEFAULT_ROUTER_LISTEN: &str = "tcp/0.0.0.0:7447";
+/// Where the router listens when nothing says otherwise: this machine only. Listening beyond
+/// it over plain tcp/ needs `--insecure`; over tls/, certificates.
+pub const DEFAULT_ROUTER_LISTEN: &str = "tcp/127.0.0.1:7447";
 
 /// The whole config file; every section is optional.
 #[derive(Debug, Default, Deserialize)]
@@ -36,6 +37,9 @@ pub struct CoordinatorSection {
     pub episodes_per_session: Option<u32>,
     pub lockstep: Option<bool>,
     pub operators: Vec<OperatorEntry>,
+    /// The operator registry file managed by `corral operators` (relative to this config
+    /// file); the coordinator reloads it while running. Its operators join `operators`.
+    pub registry: Option<PathBuf>,
     /// The simple inline plan (`[[coordinator.plan.tasks]]`: committed episodes, no diversity
     /// rules).
     pub plan: Option<SimplePlan>,
@@ -48,6 +52,12 @@ pub struct CoordinatorSection {
     pub dashboard: Option<SocketAddr>,
     /// Session limits.
     pub limits: Option<LimitsConfig>,
+    /// The grant-signing key file (relative to this file). Default: `coordinator.key` beside
+    /// the state database.
+    pub key_path: Option<PathBuf>,
+    /// The archiver key whose receipts count (64 hex digits, or a file relative to this
+    /// file). Default: trusted on first use.
+    pub archiver_key: Option<String>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -65,6 +75,11 @@ pub struct WorkerSection {
     pub spool_max_episodes: Option<u32>,
     /// How long one commit attempt may wait for the archiver, seconds.
     pub commit_timeout_s: Option<f64>,
+    /// The coordinator key whose grants this worker obeys (64 hex digits, or a file relative
+    /// to this file). Default: trusted on first use and pinned in the spool.
+    pub coordinator_key: Option<String>,
+    /// Seconds an operator's presence may be gone before its session is closed.
+    pub abandon_grace_s: Option<f64>,
 }
 
 /// Parent of the worker spools when the config file names none.
@@ -77,6 +92,8 @@ pub struct ArchiverSection {
     pub shard_max_bytes: Option<u64>,
     /// Thresholds of the validation gate; unset keys keep their defaults.
     pub validation: Option<corral_dataset::validate::GateConfig>,
+    /// The receipt-signing key file (relative to this file). Default: `<out>.archiver.key`.
+    pub key_path: Option<PathBuf>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -157,6 +174,9 @@ pub(crate) fn bus_as(
     if args.zenoh_config.is_some() {
         cfg.zenoh_config = args.zenoh_config.clone();
     }
+    if args.insecure {
+        cfg.insecure = true;
+    }
     // Catch a bad endpoint or file now, with the flag's name in the message.
     cfg.to_zenoh()
         .context("while resolving the bus configuration")?;
@@ -184,13 +204,25 @@ pub fn router_bus(args: &RouterArgs, file: &FileConfig) -> anyhow::Result<BusCon
     if cfg.listen.is_empty() {
         cfg.listen = vec![DEFAULT_ROUTER_LISTEN.into()];
     }
-    if args.access_control || !args.acl_operators.is_empty() {
+    if args.access_control || !args.acl_operators.is_empty() || !args.acl_workers.is_empty() {
         let mut operators: Vec<String> = file
             .coordinator
             .operators
             .iter()
             .map(|o| o.id.clone())
             .collect();
+        // The registry file's operators as it stands now; one added later needs a router
+        // restart (or --acl-operator) to get its allow-list.
+        if let Some(path) = file.registry_path() {
+            let registry = corral_coordinator::RegistryFile::load(&path)?;
+            operators.extend(
+                registry
+                    .operators()
+                    .iter()
+                    .filter(|o| !o.revoked)
+                    .map(|o| o.id.clone()),
+            );
+        }
         operators.extend(args.acl_operators.iter().cloned());
         if operators.is_empty() {
             bail!(
@@ -198,7 +230,16 @@ pub fn router_bus(args: &RouterArgs, file: &FileConfig) -> anyhow::Result<BusCon
                  no --acl-operator was given"
             );
         }
-        cfg.access_control = Some(operators);
+        if args.acl_workers.is_empty() {
+            bail!(
+                "--access-control admits no worker: give --acl-worker ID for each worker (it \
+                 presents the certificate worker-ID)"
+            );
+        }
+        cfg.access_control = Some(corral_bus::Identities {
+            operators,
+            workers: args.acl_workers.clone(),
+        });
         cfg.to_zenoh()
             .context("while configuring the router's access control")?;
     }
@@ -206,6 +247,14 @@ pub fn router_bus(args: &RouterArgs, file: &FileConfig) -> anyhow::Result<BusCon
 }
 
 impl FileConfig {
+    /// The `[coordinator] registry` file, resolved against this file's directory.
+    pub(crate) fn registry_path(&self) -> Option<PathBuf> {
+        self.coordinator
+            .registry
+            .as_deref()
+            .map(|p| self.resolve(p))
+    }
+
     /// `path` as written in the file: relative paths are relative to the file.
     pub(crate) fn resolve(&self, path: &Path) -> PathBuf {
         match &self.dir {
@@ -240,9 +289,31 @@ pub fn coordinator(args: &CoordinatorArgs, file: &FileConfig) -> anyhow::Result<
     cfg.lockstep = args.lockstep || c.lockstep.unwrap_or(false);
     cfg.limits = c.limits.unwrap_or_default();
     cfg.state_path = c.state_path.as_deref().map(|p| file.resolve(p));
+    cfg.registry_path = file.registry_path();
     cfg.dashboard = c.dashboard;
+    cfg.key_path = args
+        .key
+        .clone()
+        .or_else(|| c.key_path.as_deref().map(|p| file.resolve(p)));
+    cfg.archiver_trust = match args.archiver_key.as_deref().or(c.archiver_key.as_deref()) {
+        Some(text) => corral_coordinator::ArchiverTrust::Pinned(public_key(text, file)?),
+        None => corral_coordinator::ArchiverTrust::FirstUse {
+            pin_file: cfg.key_file().map(|k| k.with_file_name("archiver.pub")),
+        },
+    };
     cfg.validate()?;
     Ok(cfg)
+}
+
+/// A public key given as 64 hex digits or as a key file (relative to the config file).
+fn public_key(text: &str, file: &FileConfig) -> anyhow::Result<corral_wire::auth::Key32> {
+    if let Some(key) = corral_wire::auth::parse_key(text) {
+        return Ok(key);
+    }
+    let path = file.resolve(Path::new(text));
+    Ok(corral_bus::keyfile::parse_key_or_file(
+        &path.display().to_string(),
+    )?)
 }
 
 pub fn worker(args: &WorkerArgs, file: &FileConfig) -> anyhow::Result<corral_worker::WorkerConfig> {
@@ -250,8 +321,17 @@ pub fn worker(args: &WorkerArgs, file: &FileConfig) -> anyhow::Result<corral_wor
         Some(id) => id,
         None => host_name().context("no --id given and the host name is unknown")?,
     };
-    let mut cfg =
-        corral_worker::WorkerConfig::new(&id, bus_as(&args.bus, file, client_default(), "worker")?);
+    // The id is checked by the worker; one that is not a plain name must not become a path
+    // or a certificate's name.
+    if !corral_bus::keys::is_valid_id(&id) {
+        bail!("worker id `{id}` must be 1-128 letters, digits, `-`, `_` or `.`");
+    }
+    // Under TLS each worker presents its own certificate, `worker-<id>`.
+    let identity = corral_bus::security::worker_identity(&id);
+    let mut cfg = corral_worker::WorkerConfig::new(
+        &id,
+        bus_as(&args.bus, file, client_default(), &identity)?,
+    );
     if let Some(c) = args.capacity.or(file.worker.capacity) {
         cfg.capacity = c;
     }
@@ -261,10 +341,6 @@ pub fn worker(args: &WorkerArgs, file: &FileConfig) -> anyhow::Result<corral_wor
             .as_deref()
             .unwrap_or(Path::new(DEFAULT_SPOOL_DIR)),
     );
-    // The id is checked by the worker; one that is not a plain name must not become a path.
-    if !corral_bus::keys::is_valid_id(&id) {
-        bail!("worker id `{id}` must be 1-128 letters, digits, `-`, `_` or `.`");
-    }
     cfg.spool.dir = Some(spool_root.join(&id));
     if let Some(max) = w.spool_max_bytes {
         if max == 0 {
@@ -283,6 +359,19 @@ pub fn worker(args: &WorkerArgs, file: &FileConfig) -> anyhow::Result<corral_wor
             bail!("[worker] commit_timeout_s must be within (0, 3600], got {t}");
         }
         cfg.commit_timeout = std::time::Duration::from_secs_f64(t);
+    }
+    if let Some(text) = args
+        .coordinator_key
+        .as_deref()
+        .or(w.coordinator_key.as_deref())
+    {
+        cfg.coordinator_trust = corral_worker::CoordinatorTrust::Pinned(public_key(text, file)?);
+    }
+    if let Some(g) = w.abandon_grace_s {
+        if !(1.0..=86_400.0).contains(&g) {
+            bail!("[worker] abandon_grace_s must be within [1, 86400], got {g}");
+        }
+        cfg.abandon_grace = std::time::Duration::from_secs_f64(g);
     }
     Ok(cfg)
 }
@@ -304,6 +393,10 @@ pub fn archiver(
         cfg.writer.shard_max_bytes = max;
     }
     cfg.gate = crate::dataset_cmd::gate_config(file)?;
+    cfg.key_path = args
+        .key
+        .clone()
+        .or_else(|| file.archiver.key_path.as_deref().map(|p| file.resolve(p)));
     Ok(cfg)
 }
 
@@ -371,6 +464,7 @@ mod tests {
         let args = CoordinatorArgs {
             bus: BusArgs::default(),
             lockstep: false,
+            ..Default::default()
         };
         let cfg = coordinator(&args, &file).unwrap();
         assert!(!cfg.plan.rows.is_empty());
@@ -404,6 +498,7 @@ mod tests {
             bus: BusArgs::default(),
             id: Some(id.into()),
             capacity: None,
+            ..Default::default()
         };
         let w1 = worker(&args("w1"), &file).unwrap();
         let w2 = worker(&args("w2"), &file).unwrap();
@@ -436,6 +531,7 @@ mod tests {
         let args = ArchiverArgs {
             bus: BusArgs::default(),
             out: None,
+            ..Default::default()
         };
         // The shipped file states the defaults.
         let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/corral.toml");
@@ -465,8 +561,8 @@ mod tests {
             "ca.pem",
             "router.pem",
             "router-key.pem",
-            "worker.pem",
-            "worker-key.pem",
+            "worker-w1.pem",
+            "worker-w1-key.pem",
         ] {
             std::fs::write(certs.join(f), "").unwrap();
         }
@@ -487,7 +583,12 @@ mod tests {
             },
             access_control: true,
             acl_operators: vec!["dave".into()],
+            acl_workers: vec![],
         };
+        // Without workers nothing could collect.
+        let err = format!("{:#}", router_bus(&args, &file).unwrap_err());
+        assert!(err.contains("--acl-worker"), "{err}");
+        args.acl_workers = vec!["w1".into(), "w2".into()];
         let cfg = router_bus(&args, &file).unwrap();
         // The shared [bus] tells clients where the router is: the router does not dial it.
         assert!(cfg.connect.is_empty(), "{:?}", cfg.connect);
@@ -497,20 +598,59 @@ mod tests {
             (certs.as_path(), "router")
         );
         assert_eq!(
-            cfg.access_control.as_deref(),
-            Some(&["alice".to_string(), "bob".into(), "dave".into()][..])
+            cfg.access_control,
+            Some(corral_bus::Identities {
+                operators: vec!["alice".into(), "bob".into(), "dave".into()],
+                workers: vec!["w1".into(), "w2".into()],
+            })
         );
-        // The file's relative tls dir, a role's default identity.
-        let worker = bus_as(&BusArgs::default(), &file, client_default(), "worker").unwrap();
-        assert_eq!(worker.tls.unwrap().identity, "worker");
+        // The file's relative tls dir; a worker presents `worker-<id>`.
+        let worker_args = WorkerArgs {
+            bus: BusArgs::default(),
+            id: Some("w1".into()),
+            capacity: None,
+            ..Default::default()
+        };
+        let w1 = worker(&worker_args, &file).unwrap();
+        assert_eq!(w1.bus.tls.unwrap().identity, "worker-w1");
         assert!(
             bus_as(&BusArgs::default(), &file, client_default(), "").is_err(),
             "no identity"
         );
-        // A plain listener would let links without a certificate in.
+        // A plain listener beyond loopback needs --insecure, and access control refuses it
+        // even then: it would let links without a certificate in.
         args.bus.listen = vec!["tcp/0.0.0.0:7447".into()];
         let err = format!("{:#}", router_bus(&args, &file).unwrap_err());
+        assert!(err.contains("--insecure"), "{err}");
+        args.bus.insecure = true;
+        let err = format!("{:#}", router_bus(&args, &file).unwrap_err());
         assert!(err.contains("not tls/"), "{err}");
+    }
+
+    #[test]
+    fn plain_tcp_beyond_loopback_needs_insecure() {
+        let file = FileConfig::default();
+        let to = |endpoint: &str, insecure: bool| BusArgs {
+            connect: vec![endpoint.into()],
+            insecure,
+            ..BusArgs::default()
+        };
+        let resolve = |args: BusArgs| bus_as(&args, &file, client_default(), "");
+        assert!(resolve(to("tcp/127.0.0.1:7447", false)).is_ok());
+        let err = resolve(to("tcp/10.0.0.5:7447", false)).unwrap_err();
+        assert!(format!("{err:#}").contains("--insecure"), "{err:#}");
+        assert!(resolve(to("tcp/10.0.0.5:7447", true)).unwrap().insecure);
+        // The router's default stays on this machine.
+        let router = RouterArgs {
+            bus: BusArgs::default(),
+            access_control: false,
+            acl_operators: vec![],
+            acl_workers: vec![],
+        };
+        assert_eq!(
+            router_bus(&router, &file).unwrap().listen,
+            vec![DEFAULT_ROUTER_LISTEN.to_string()]
+        );
     }
 
     #[test]

@@ -43,6 +43,10 @@ pub struct GatewayArgs {
     /// Browser tabs driving at once.
     #[arg(long, default_value_t = 64)]
     pub max_connections: usize,
+    /// Allow a plain tcp/ router endpoint beyond loopback (see `corral router --help`): links
+    /// that are neither authenticated nor encrypted.
+    #[arg(long, env = "CORRAL_INSECURE", value_parser = clap::builder::BoolishValueParser::new())]
+    pub insecure: bool,
 }
 
 /// The gateway's config from the flags and the config file.
@@ -73,6 +77,9 @@ pub fn config(
     }
     // The gateway's own session never listens: each driver connects to the router.
     bus.listen.clear();
+    if args.insecure {
+        bus.insecure = true;
+    }
     bus.to_zenoh()
         .context("while resolving the bus configuration (--connect, --zenoh-config)")?;
     let mapping = match &args.mapping {

@@ -98,6 +98,7 @@ pub async fn run(args: HealthArgs, file: &FileConfig) -> anyhow::Result<()> {
                 bus: w.check.bus.clone(),
                 id: w.id.clone(),
                 capacity: None,
+                coordinator_key: None,
             };
             let id = config::worker(&as_worker, file)
                 .context("while resolving the worker's id")?
@@ -106,7 +107,9 @@ pub async fn run(args: HealthArgs, file: &FileConfig) -> anyhow::Result<()> {
                 key: keys::alive_worker(&id),
                 what: format!("worker {id}"),
             };
-            bus_check(&w.check, file, probe, "worker").await?
+            // Under TLS each worker presents its own certificate.
+            let identity = corral_bus::security::worker_identity(&id);
+            bus_check(&w.check, file, probe, &identity).await?
         }
         HealthTarget::Http(h) => {
             let wait = timeout(h.timeout_s)?;

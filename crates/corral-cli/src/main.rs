@@ -17,6 +17,7 @@ mod dataset_cmd;
 mod export_cmd;
 mod gateway_cmd;
 mod health_cmd;
+mod operators_cmd;
 mod replay;
 mod status;
 mod teleop_cmd;
@@ -40,6 +41,7 @@ fn main() -> ExitCode {
             | Command::Status(_)
             | Command::Replay(_)
             | Command::Health(_)
+            | Command::Operators(_)
     );
     let log_file = teleop_cmd::log_file(&cli.command);
     init_logging(cli.verbose, quiet, log_file.as_deref());
@@ -117,6 +119,16 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Coordinator(args) => {
             let cfg = config::coordinator(&args, &file)?;
+            if args.print_key {
+                if cfg.key_file().is_none() && cfg.signing_key.is_none() {
+                    anyhow::bail!(
+                        "the coordinator has no key file (its state is in memory): give --key FILE or [coordinator] state_path"
+                    );
+                }
+                let key = cfg.resolve_signing_key()?;
+                println!("{}", corral_wire::auth::hex(&key.public()));
+                return Ok(());
+            }
             let progress = corral_coordinator::run(cfg, shutdown_signal(), None)
                 .await
                 .context("coordinator")?;
@@ -139,6 +151,11 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Archiver(args) => {
             let cfg = config::archiver(&args, &file)?;
+            if args.print_key {
+                let key = cfg.resolve_signing_key()?;
+                println!("{}", corral_wire::auth::hex(&key.public()));
+                return Ok(());
+            }
             let report = corral_archiver::run(cfg, shutdown_signal())
                 .await
                 .context("archiver")?;
@@ -165,6 +182,7 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Gateway(args) => gateway_cmd::run(args, &file).await,
         Command::Bots(args) => bots_cmd::run(args, &file).await,
         Command::Health(args) => health_cmd::run(args, &file).await,
+        Command::Operators(args) => operators_cmd::run(args, &file),
     }
 }
 

@@ -80,6 +80,8 @@ fn client_bus(bus: &BusArgs, file: &FileConfig) -> anyhow::Result<BusConfig> {
     let as_archiver = ArchiverArgs {
         bus: bus.clone(),
         out: None,
+        key: None,
+        print_key: false,
     };
     Ok(config::archiver(&as_archiver, file)?.bus)
 }

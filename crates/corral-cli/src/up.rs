@@ -161,8 +161,10 @@ pub async fn run(args: UpArgs) -> anyhow::Result<()> {
     let stop_roles = CancellationToken::new();
     let stop_archiver = CancellationToken::new();
 
+    // One process: every role pins the others' keys exactly; nothing is trusted on first use.
+    let keys = corral_wire::auth::EmbeddedKeys::generate().context("while making keys")?;
     let archiver = tokio::spawn(corral_archiver::run(
-        corral_archiver::ArchiverConfig::new(client(), args.out.clone()),
+        corral_archiver::ArchiverConfig::new(client(), args.out.clone()).embedded(&keys),
         stop_archiver.clone().cancelled_owned(),
     ));
 
@@ -182,6 +184,7 @@ pub async fn run(args: UpArgs) -> anyhow::Result<()> {
     let mut ccfg = CoordinatorConfig::new(client(), entries, plan.clone());
     ccfg.episodes_per_session = args.episodes;
     ccfg.lockstep = args.lockstep;
+    ccfg.embedded(&keys);
     let coordinator = tokio::spawn(corral_coordinator::run(
         ccfg,
         stop_roles.clone().cancelled_owned(),
@@ -192,6 +195,7 @@ pub async fn run(args: UpArgs) -> anyhow::Result<()> {
     for i in 0..args.workers {
         let mut cfg = corral_worker::WorkerConfig::new(&format!("worker-{}", i + 1), client());
         cfg.capacity = args.capacity;
+        cfg.embedded(&keys);
         workers.push(tokio::spawn(corral_worker::run(
             cfg,
             stop_workers.clone().cancelled_owned(),

@@ -176,6 +176,8 @@ fn report(
 ) -> EpisodeReport {
     EpisodeReport {
         committed: true,
+        // The state machine counts what `lib.rs` verified; the receipt is checked there.
+        receipt: None,
         meta: EpisodeMeta {
             episode_id: format!("{}-e{n}", a.session_id),
             task_id: a.task_id.clone(),

@@ -19,6 +19,14 @@ pub enum CoordinatorError {
         /// The rule broken.
         message: String,
     },
+    /// The operator registry file is unreadable or invalid, or could not be written.
+    #[error("operator registry {path}: {message}")]
+    RegistryFile {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What is wrong, with the line of the offending entry where there is one.
+        message: String,
+    },
     /// The plan file could not be read.
     #[error("while reading plan file {path}: {source}")]
     PlanRead {

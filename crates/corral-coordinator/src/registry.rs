@@ -18,7 +18,7 @@
 //! salt still makes equal tokens hash differently and defeats precomputed tables. If tokens ever
 //! become human-chosen passwords, switch the scheme (the `blake3$` prefix leaves room for that).
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 
 use serde::{Deserialize, Serialize};
 
@@ -145,6 +145,8 @@ pub(crate) struct Operator {
 pub(crate) struct Registry {
     operators: Vec<Operator>,
     by_id: HashMap<String, usize>,
+    /// Ids revoked in the registry file: refused with a reason that says so.
+    revoked: HashSet<String>,
 }
 
 impl Registry {
@@ -193,6 +195,16 @@ impl Registry {
         Ok(reg)
     }
 
+    /// Marks ids as revoked (they are not among the operators): their joins are refused as such.
+    pub(crate) fn set_revoked(&mut self, ids: impl IntoIterator<Item = String>) {
+        self.revoked = ids.into_iter().collect();
+    }
+
+    /// Revoked ids (not operators; kept so the plan's operator count can include them).
+    pub(crate) fn revoked_len(&self) -> usize {
+        self.revoked.len()
+    }
+
     pub(crate) fn len(&self) -> usize {
         self.operators.len()
     }
@@ -208,6 +220,9 @@ impl Registry {
     /// The operator, if `token` is theirs; otherwise why not (shown to the client).
     pub(crate) fn authenticate(&self, id: &str, token: &str) -> Result<&Operator, String> {
         let Some(op) = self.get(id) else {
+            if self.revoked.contains(id) {
+                return Err(format!("operator `{id}` is revoked"));
+            }
             return Err(format!("unknown operator `{id}`"));
         };
         if !op.token.verify(token) {

@@ -43,6 +43,8 @@ pub struct Progress {
     /// Episodes reported but not counted: quarantined or refused by the archiver, reported as
     /// aborted, or for no plan line.
     pub not_counted: u32,
+    /// What the coordinator refused as forged or unproven (events, reports, archiver keys).
+    pub refused: crate::Refusals,
 }
 
 impl Progress {
@@ -134,6 +136,11 @@ pub(crate) enum Decision {
     Refuse(String),
     /// Nothing now; `retry` says whether later may help.
     NoWork { reason: String, retry: bool },
+    /// The operator (token checked) still has this session open: close it, then retry.
+    StillOpen {
+        session_id: String,
+        worker_id: String,
+    },
 }
 
 /// A session the coordinator wants opened.
@@ -399,6 +406,31 @@ impl State {
         limits::admit(&self.limits, history, now)
     }
 
+    /// Replaces the registry (a reload). From now on joins are checked against `registry`
+    /// only: a revoked or removed operator is refused, a rotated token works only in its new
+    /// form, an added operator may join. Sessions, history and counts are untouched (an
+    /// operator's committed episodes still count). Returns the operators that are not in
+    /// `registry` and have a session open, sorted: the caller asks their workers to close
+    /// those sessions at the next episode boundary (again at every reload until they close).
+    pub(crate) fn replace_registry(&mut self, registry: Registry) -> Vec<String> {
+        self.registry = registry;
+        let mut gone: Vec<String> = self
+            .operators
+            .iter()
+            .filter(|(id, o)| o.open.is_some() && self.registry.get(id).is_none())
+            .map(|(id, _)| id.clone())
+            .collect();
+        gone.sort();
+        gone
+    }
+
+    /// The open session of `operator`: its id and its worker's.
+    pub(crate) fn open_session(&self, operator: &str) -> Option<(String, String)> {
+        let (session_id, _) = self.operators.get(operator)?.open.as_ref()?;
+        let worker = self.sessions.get(session_id)?.worker_id.clone();
+        Some((session_id.clone(), worker))
+    }
+
     /// Decides what to do with a join at `now`.
     pub(crate) fn decide(&mut self, operator_id: &str, token: &str, now: u64) -> Decision {
         let op = match self.registry.authenticate(operator_id, token) {
@@ -406,10 +438,16 @@ impl State {
             Err(reason) => return Decision::Refuse(reason),
         };
         if let Some((sid, _)) = self.operators.get(&op.id).and_then(|o| o.open.as_ref()) {
-            // Usually the worker's `SessionClosed` is still on its way: retrying helps.
-            return Decision::NoWork {
-                reason: format!("session `{sid}` of operator `{}` is still open", op.id),
-                retry: true,
+            // Usually the worker's `SessionClosed` is still on its way; or the operator's
+            // client restarted and lost the session's capability. Either way the caller asks
+            // the worker to close it, and a retry gets a new session.
+            return Decision::StillOpen {
+                session_id: sid.clone(),
+                worker_id: self
+                    .sessions
+                    .get(sid)
+                    .map(|s| s.worker_id.clone())
+                    .unwrap_or_default(),
             };
         }
         let limits = match self.admission(&op.id, now) {
@@ -559,6 +597,8 @@ impl State {
                 names: Vec::new(),
             },
             lockstep: self.lockstep,
+            // Made with the grant (`guard.rs`): the state machine never holds secrets.
+            capability: [0; 32],
         }
     }
 
@@ -680,7 +720,8 @@ impl State {
         if !s.open {
             return Ok(());
         }
-        let pending = recorded.saturating_sub(s.reported);
+        // Never more than the session may hold, whatever the event says.
+        let pending = recorded.min(s.max_episodes).saturating_sub(s.reported);
         self.end_session(session_id, SessionEnd::Closed, now, reason)?;
         self.set_reserved(session_id, pending);
         Ok(())
@@ -1069,6 +1110,7 @@ mod tests {
     fn report(a: &Assignment, k: u32, committed: bool, outcome: EpisodeOutcome) -> EpisodeReport {
         EpisodeReport {
             committed,
+            receipt: None,
             meta: EpisodeMeta {
                 episode_id: format!("{}-e{k:03}", a.session_id),
                 task_id: a.task_id.clone(),
@@ -1139,11 +1181,14 @@ mod tests {
         // Both lines have 2 left; the session is capped to the deficit.
         let (_, a3) = join(&mut s, "o2", T0).unwrap();
         assert_eq!((a3.task_id.as_str(), a3.max_episodes), ("p", 2));
-        // An operator with a session open is told to retry (its close may be on the way).
-        assert!(matches!(
+        // An operator with a session open: the caller closes that session on its worker.
+        assert_eq!(
             s.decide("o0", "t", T0),
-            Decision::NoWork { retry: true, ref reason } if reason.contains("still open")
-        ));
+            Decision::StillOpen {
+                session_id: a1.session_id.clone(),
+                worker_id: "w1".into()
+            }
+        );
     }
 
     #[test]
@@ -1435,6 +1480,64 @@ mod tests {
         assert!(
             s.worker_hello(&h).is_empty(),
             "its own open session is not stale"
+        );
+    }
+
+    #[test]
+    fn a_replaced_registry_refuses_revoked_and_old_tokens_and_admits_new_operators() {
+        let mut s = state(two_rows(), 2, 4);
+        s.worker_hello(&hello("w1", 4));
+        let (_, a) = join(&mut s, "o0", T0).unwrap();
+        s.episode_report(&ok(&a, 0), T0).unwrap();
+        // o0 revoked, o1's token rotated to `t2`, o2 added.
+        let mut reg = Registry::new(&[
+            OperatorEntry {
+                id: "o1".into(),
+                token_hash: Some(crate::hash_token(&[1; 16], "t2")),
+                token: None,
+                proficiency: "okay".into(),
+            },
+            OperatorEntry::with_token("o2", "t", "better").unwrap(),
+        ])
+        .unwrap();
+        reg.set_revoked(["o0".to_string()]);
+        assert_eq!(s.replace_registry(reg), vec!["o0".to_string()]);
+        // The caller closes o0's open session on its worker.
+        assert_eq!(
+            s.open_session("o0"),
+            Some((a.session_id.clone(), "w1".to_string()))
+        );
+        assert_eq!(s.open_session("o1"), None);
+        assert_eq!(
+            s.decide("o0", "t", T0),
+            Decision::Refuse("operator `o0` is revoked".into())
+        );
+        assert_eq!(
+            s.decide("o1", "t", T0),
+            Decision::Refuse("bad token".into())
+        );
+        assert!(matches!(s.decide("o1", "t2", T0), Decision::Assign(_)));
+        let (p, _) = join(&mut s, "o2", T0).unwrap();
+        assert_eq!(p.proficiency, "better");
+        // What o0 collected still counts, and so do its session's late reports.
+        assert_eq!(
+            s.episode_report(&ok(&a, 1), T0).unwrap(),
+            ReportEffect::Counted
+        );
+        assert_eq!(s.progress().per_operator["o0"], 2);
+        // Once its worker closes the session, nothing is left to close for o0. An operator
+        // removed from the registry (not kept as revoked) is refused as unknown, and its open
+        // session is returned for closing like a revoked one's.
+        s.session_closed(&a.session_id, 2, "operator revoked", T0 + MIN)
+            .unwrap();
+        assert_eq!(s.open_session("o0"), None);
+        assert_eq!(
+            s.replace_registry(Registry::new(&entries(1)).unwrap()),
+            vec!["o2".to_string()]
+        );
+        assert_eq!(
+            s.decide("o1", "t2", T0 + MIN),
+            Decision::Refuse("unknown operator `o1`".into())
         );
     }
 }

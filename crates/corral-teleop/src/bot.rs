@@ -92,6 +92,7 @@ pub struct BotReport {
 const RESEND_AFTER: Duration = Duration::from_millis(200);
 
 struct SessionBus {
+    auth: crate::auth::SessionAuth,
     obs: Latest,
     events: Queue,
     actions: Publisher,
@@ -185,7 +186,8 @@ async fn drive_session(
             SessionEnd::Reassigned(next) => {
                 tracing::info!(from = %current.session_id, to = %next.session_id, worker = %next.worker_id, "reassigned");
                 report.sessions.push(next.session_id.clone());
-                current = *next;
+                // Its capability travels sealed with the old session's.
+                current = crate::auth::reassigned(&current, *next);
             }
         }
     }
@@ -199,8 +201,11 @@ async fn drive_one_session(
     report: &mut BotReport,
 ) -> Result<SessionEnd, TeleopError> {
     let sid = &a.session_id;
+    // Sequence numbers count from 1 in each session (the worker refuses far jumps).
+    *seq = 0;
     // Subscribe before asking for anything, so no event can be missed.
     let mut sb = SessionBus {
+        auth: crate::auth::SessionAuth::new(a),
         obs: bus
             .subscribe_latest(&keys::session_obs(&a.operator_id, sid))
             .await?,
@@ -225,14 +230,14 @@ async fn drive_one_session(
             .episodes
             .is_some_and(|n| report.episodes.len() as u32 >= n)
         {
-            if let Err(e) = control(bus, config, sid, ControlCommand::EndSession).await {
+            if let Err(e) = control(bus, config, sid, &sb.auth, ControlCommand::EndSession).await {
                 // Closed meanwhile (episode limit, worker gone): nothing left to end.
                 tracing::debug!(session = %sid, error = %e, "EndSession not acknowledged");
                 return after_silence(&mut sb.events, config.reply_timeout).await;
             }
             break;
         }
-        match control(bus, config, sid, ControlCommand::StartEpisode).await {
+        match control(bus, config, sid, &sb.auth, ControlCommand::StartEpisode).await {
             Ok(()) => {}
             // A worker refuses new episodes once the session's time is up; it closes the
             // session next.
@@ -365,11 +370,12 @@ async fn drive_episode(
                     seq: *seq,
                     sent_at_ns: unix_now_ns(),
                     payload: policy.act(&observed(&obs)),
+                    mac: [0; 32],
                 };
                 if in_flight.is_none() {
                     in_flight = Some((*seq, Instant::now()));
                 }
-                sb.actions.put(&Message::Action(action)).await?;
+                sb.actions.put_bytes(sb.auth.action(action)?).await?;
             }
             () = tokio::time::sleep(config.reply_timeout) => {
                 return Err(TeleopError::Protocol(format!("no observation or event for {:?} in episode {episode_id}", config.reply_timeout)));
@@ -382,9 +388,18 @@ async fn control(
     bus: &Bus,
     config: &BotConfig,
     sid: &str,
+    auth: &crate::auth::SessionAuth,
     command: ControlCommand,
 ) -> Result<(), TeleopError> {
-    crate::client::control(bus, &config.operator_id, sid, command, config.reply_timeout).await
+    crate::client::control(
+        bus,
+        &config.operator_id,
+        sid,
+        auth,
+        command,
+        config.reply_timeout,
+    )
+    .await
 }
 
 /// After a control went unanswered: the session's fate arrives as an event (`Reassigned`,

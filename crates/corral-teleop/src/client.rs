@@ -18,12 +18,13 @@ use std::time::{Duration, Instant};
 use corral_bus::{Bus, BusConfig, Latest, Publisher, Qos, Queue, keys};
 use corral_wire::record::{ActionKind, ActionSpace, CameraImage, EpisodeOutcome, ImageEncoding};
 use corral_wire::teleop_to_coordinator::{Assignment, Join, JoinReply};
-use corral_wire::teleop_to_worker::{Action, ActionPayload, ControlCommand, SessionControl};
+use corral_wire::teleop_to_worker::{Action, ActionPayload, ControlCommand};
 use corral_wire::worker_to_teleop::{Observation, SessionEventKind};
 use corral_wire::{Message, unix_now_ns};
 use tokio::sync::{mpsc, watch};
 
 use crate::TeleopError;
+use crate::auth::SessionAuth;
 use crate::input::{Mapper, Mapping, PadState, UiCommand, clip};
 
 /// Settings of an interactive or replay client.
@@ -236,7 +237,7 @@ pub async fn join(
     let mut last = String::from("coordinator not reachable");
     while Instant::now() < deadline {
         match bus
-            .query(keys::COORDINATOR_JOIN, &join, reply_timeout)
+            .query(&keys::coordinator_join(operator_id), &join, reply_timeout)
             .await
         {
             Ok(Message::JoinReply(JoinReply::Assigned(a))) => return Ok(Some(a)),
@@ -263,18 +264,15 @@ pub async fn control(
     bus: &Bus,
     operator_id: &str,
     sid: &str,
+    auth: &SessionAuth,
     command: ControlCommand,
     reply_timeout: Duration,
 ) -> Result<(), TeleopError> {
-    let message = Message::SessionControl(SessionControl {
-        session_id: sid.to_string(),
-        operator_id: operator_id.to_string(),
-        command: command.clone(),
-    });
+    let bytes = auth.control(sid, operator_id, command.clone())?;
     match bus
-        .query(
+        .query_bytes(
             &keys::session_control(operator_id, sid),
-            &message,
+            bytes,
             reply_timeout,
         )
         .await?
@@ -501,6 +499,9 @@ impl Driver {
         inputs: &mut mpsc::Receiver<Input>,
     ) -> Result<SessionEnd, TeleopError> {
         let sid = a.session_id.clone();
+        let auth = std::sync::Arc::new(SessionAuth::new(a));
+        // Sequence numbers count from 1 in each session (the worker refuses far jumps).
+        self.seq = 0;
         let mut obs: Latest = bus
             .subscribe_latest(&keys::session_obs(&a.operator_id, &sid))
             .await?;
@@ -526,6 +527,7 @@ impl Driver {
                         bus,
                         &self.config.operator_id,
                         &sid,
+                        &auth,
                         ControlCommand::EndSession,
                         self.config.reply_timeout,
                     )
@@ -557,6 +559,7 @@ impl Driver {
         self.publish();
         let period = Duration::from_secs_f64(1.0 / a.control_rate_hz.max(1e-3));
         let mut s = SessionState {
+            auth: auth.clone(),
             sid,
             episode: None,
             started_in_session: 0,
@@ -638,6 +641,7 @@ impl Driver {
             bus,
             &self.config.operator_id,
             &s.sid,
+            &s.auth,
             ControlCommand::StartEpisode,
             self.config.reply_timeout,
         )
@@ -673,6 +677,7 @@ impl Driver {
                 bus,
                 &self.config.operator_id,
                 &s.sid,
+                &s.auth,
                 ControlCommand::Discard,
                 self.config.reply_timeout,
             )
@@ -683,6 +688,7 @@ impl Driver {
             bus,
             &self.config.operator_id,
             &s.sid,
+            &s.auth,
             ControlCommand::EndSession,
             self.config.reply_timeout,
         )
@@ -786,7 +792,9 @@ impl Driver {
                 }));
             }
             SessionEventKind::Reassigned { assignment } => {
-                return Ok(Some(SessionEnd::Reassigned(Box::new(assignment))));
+                return Ok(Some(SessionEnd::Reassigned(Box::new(
+                    crate::auth::reassigned(a, assignment),
+                ))));
             }
         }
         self.publish();
@@ -925,6 +933,7 @@ impl Driver {
             bus,
             &self.config.operator_id,
             &s.sid,
+            &s.auth,
             command,
             self.config.reply_timeout,
         )
@@ -1093,12 +1102,13 @@ impl Driver {
             seq: self.seq,
             sent_at_ns: unix_now_ns(),
             payload,
+            mac: [0; 32],
         };
         if s.in_flight.is_none() {
             s.in_flight = Some((self.seq, Instant::now()));
         }
         self.report.actions_sent += 1;
-        actions.put(&Message::Action(action)).await?;
+        actions.put_bytes(s.auth.action(action)?).await?;
         Ok(())
     }
 }
@@ -1108,6 +1118,8 @@ const RESEND_AFTER: Duration = Duration::from_millis(200);
 
 struct SessionState {
     sid: String,
+    /// The session's capability and control counter.
+    auth: std::sync::Arc<SessionAuth>,
     /// The running episode.
     episode: Option<String>,
     started_in_session: u32,

@@ -15,6 +15,7 @@
 // Test support panics by design: a failed precondition is a failed test.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+pub mod auth;
 pub mod browser;
 
 use std::future::Future;
@@ -78,9 +79,12 @@ pub struct StackOptions {
     /// Sessions per worker.
     pub capacity: u32,
     /// Mutual TLS and the router's access control: the directory of certificates made by
-    /// `deploy/tls/gen-certs.sh` (`router`, `coordinator`, `archiver`, `worker`, `gateway` and
-    /// the operators). `None`: plain TCP, no filtering.
+    /// `deploy/tls/gen-certs.sh` (`router`, `coordinator`, `archiver`, `gateway`, the
+    /// operators, and `worker-<id>` for each worker: see [`StackOptions::tls_identities`]).
+    /// `None`: plain TCP, no filtering.
     pub tls: Option<PathBuf>,
+    /// How long a worker keeps a session whose operator's presence is gone.
+    pub abandon_grace: Duration,
 }
 
 impl StackOptions {
@@ -105,7 +109,23 @@ impl StackOptions {
             workers: vec!["w1".into()],
             capacity: 4,
             tls: None,
+            abandon_grace: Duration::from_secs(60),
         }
+    }
+
+    /// The identities `deploy/tls/gen-certs.sh` must make certificates for to run these
+    /// options over TLS (the router's is always made).
+    pub fn tls_identities(&self) -> Vec<String> {
+        ["coordinator", "archiver", "gateway"]
+            .into_iter()
+            .map(String::from)
+            .chain(
+                self.workers
+                    .iter()
+                    .map(|id| corral_bus::security::worker_identity(id)),
+            )
+            .chain(self.operators.iter().map(|(id, _, _)| id.clone()))
+            .collect()
     }
 }
 
@@ -116,6 +136,8 @@ pub struct LocalStack {
     pub endpoint: String,
     /// The certificates, when the stack runs over mutual TLS with access control.
     pub tls: Option<PathBuf>,
+    /// The coordinator's and the archiver's keys (every role pins them).
+    pub keys: corral_wire::auth::EmbeddedKeys,
     router: Bus,
     stop_workers: CancellationToken,
     stop_roles: CancellationToken,
@@ -152,22 +174,25 @@ impl LocalStack {
                 dir: dir.clone(),
                 identity: "router".into(),
             });
-            router_config.access_control = Some(
-                options
+            router_config.access_control = Some(corral_bus::Identities {
+                operators: options
                     .operators
                     .iter()
                     .map(|(id, _, _)| id.clone())
                     .collect(),
-            );
+                workers: options.workers.clone(),
+            });
         }
         let router = Bus::open(&router_config).await.unwrap();
+        let keys = corral_wire::auth::EmbeddedKeys::generate().unwrap();
         let as_role = |identity: &str| client_config(&endpoint, options.tls.as_deref(), identity);
         let client = as_role("coordinator");
         let stop_workers = CancellationToken::new();
         let stop_roles = CancellationToken::new();
         let stop_archiver = CancellationToken::new();
         let archiver = tokio::spawn(corral_archiver::run(
-            corral_archiver::ArchiverConfig::new(as_role("archiver"), options.out.clone()),
+            corral_archiver::ArchiverConfig::new(as_role("archiver"), options.out.clone())
+                .embedded(&keys),
             stop_archiver.clone().cancelled_owned(),
         ));
         let (tx, progress) = watch::channel(Progress::default());
@@ -193,6 +218,7 @@ impl LocalStack {
             })
         });
         let mut config = CoordinatorConfig::new(client, operators, plan);
+        config.embedded(&keys);
         config.episodes_per_session = options.episodes_per_session;
         config.lockstep = options.lockstep;
         config.limits = options.limits;
@@ -206,8 +232,12 @@ impl LocalStack {
             .workers
             .iter()
             .map(|id| {
-                let mut cfg = corral_worker::WorkerConfig::new(id, as_role("worker"));
+                // Each worker presents its own certificate under TLS.
+                let identity = corral_bus::security::worker_identity(id);
+                let mut cfg = corral_worker::WorkerConfig::new(id, as_role(&identity));
                 cfg.capacity = options.capacity;
+                cfg.embedded(&keys);
+                cfg.abandon_grace = options.abandon_grace;
                 tokio::spawn(corral_worker::run(
                     cfg,
                     stop_workers.clone().cancelled_owned(),
@@ -217,6 +247,7 @@ impl LocalStack {
         let mut stack = LocalStack {
             endpoint,
             tls: options.tls.clone(),
+            keys,
             router,
             stop_workers,
             stop_roles,

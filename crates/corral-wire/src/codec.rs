@@ -8,11 +8,11 @@ use crate::coordinator_to_worker::{CloseSession, OpenSession, OpenSessionReply};
 use crate::teleop_to_coordinator::{Join, JoinReply};
 use crate::teleop_to_worker::{Action, SessionControl};
 use crate::worker_to_archiver::{CommitReply, EpisodeRecord};
-use crate::worker_to_coordinator::{EpisodeReport, WorkerHello};
+use crate::worker_to_coordinator::{ArchiverHello, EpisodeReport, WorkerHello};
 use crate::worker_to_teleop::{Observation, SessionEvent};
 
 /// Version of the framing and of every message layout. Bumped on any incompatible change.
-pub const PROTOCOL_VERSION: u16 = 1;
+pub const PROTOCOL_VERSION: u16 = 2;
 
 /// Largest message accepted or produced, in bytes (256 MiB). Whole episodes with camera frames
 /// travel as one message; anything larger is refused before decoding allocates anything.
@@ -59,6 +59,8 @@ pub enum Message {
     StatusRequest,
     /// Coordinator's reply to [`Message::StatusRequest`]. Variant 16.
     Status(Box<Status>),
+    /// Archiver → coordinator query, `corral/v1/coordinator/archiver`. Variant 17.
+    ArchiverHello(ArchiverHello),
 }
 
 impl Message {
@@ -82,6 +84,7 @@ impl Message {
             Message::Refused { .. } => "Refused",
             Message::StatusRequest => "StatusRequest",
             Message::Status(_) => "Status",
+            Message::ArchiverHello(_) => "ArchiverHello",
         }
     }
 }
@@ -240,30 +243,97 @@ mod tests {
     }
 
     fn action(seq: u64, payload: ActionPayload) -> Message {
-        Message::Action(Action {
+        let mut m = Message::Action(Action {
             session_id: "s1".into(),
             episode_id: "s1-e000".into(),
             operator_id: "alice".into(),
             seq,
             sent_at_ns: 1_700_000_000_000_000_000,
             payload,
-        })
+            mac: [0; 32],
+        });
+        crate::auth::seal(&mut m, &CAPABILITY).unwrap();
+        m
     }
 
-    fn control(command: ControlCommand) -> Message {
-        Message::SessionControl(SessionControl {
+    fn control(command: ControlCommand, seq: u64) -> Message {
+        let mut m = Message::SessionControl(SessionControl {
             session_id: "s1".into(),
             operator_id: "alice".into(),
             command,
-        })
+            seq,
+            mac: [0; 32],
+        });
+        crate::auth::seal(&mut m, &CAPABILITY).unwrap();
+        m
     }
 
     fn event(kind: SessionEventKind) -> Message {
-        Message::SessionEvent(SessionEvent {
+        let mut m = Message::SessionEvent(SessionEvent {
             session_id: "s1".into(),
             at_ns: 1_700_000_000_000_000_000,
             kind,
-        })
+            mac: [0; 32],
+        });
+        crate::auth::seal(&mut m, &EVENT_KEY).unwrap();
+        m
+    }
+
+    /// The capability of the document's session `s1`: bytes 0x00, 0x01, …, 0x1f.
+    const CAPABILITY: [u8; 32] = {
+        let mut k = [0u8; 32];
+        let mut i = 0;
+        while i < 32 {
+            k[i] = i as u8;
+            i += 1;
+        }
+        k
+    };
+
+    /// The event key of the document's session `s1`: bytes 0x20, 0x21, …, 0x3f.
+    const EVENT_KEY: [u8; 32] = {
+        let mut k = [0u8; 32];
+        let mut i = 0;
+        while i < 32 {
+            k[i] = 0x20 + i as u8;
+            i += 1;
+        }
+        k
+    };
+
+    /// The document's coordinator key: the Ed25519 key of the seed 32 × 0x01.
+    fn coordinator_key() -> crate::auth::SigningKey {
+        crate::auth::SigningKey::from_seed([1; 32])
+    }
+
+    /// The document's grant for session `s1` (its signature is a vector of its own).
+    fn grant() -> crate::auth::SignedGrant {
+        use crate::auth::{SessionGrant, hash};
+        coordinator_key()
+            .sign_grant(SessionGrant {
+                operator_id: "alice".into(),
+                proficiency: "better".into(),
+                session_id: "s1".into(),
+                worker_id: "w1".into(),
+                task_id: "pendulum-swingup".into(),
+                embodiment: "pendulum".into(),
+                seed_base: 1000,
+                max_episodes: 10,
+                lockstep: false,
+                control_rate_hz: 50.0,
+                limits: crate::coordinator_to_worker::SessionLimits {
+                    ends_at_ns: 1_700_001_800_000_000_000,
+                    grace_s: 30.0,
+                    warn_at_ns: 1_700_001_740_000_000_000,
+                },
+                env_options_hash: hash(b""),
+                capability_hash: hash(&CAPABILITY),
+                event_key_hash: hash(&EVENT_KEY),
+                archiver_key: crate::auth::SigningKey::from_seed([2; 32]).public(),
+                issued_at_ns: 1_700_000_000_000_000_000,
+                expires_at_ns: 1_700_000_060_000_000_000,
+            })
+            .unwrap()
     }
 
     /// The value behind each vector of the document. The Python client's test
@@ -290,6 +360,7 @@ mod tests {
                 names: vec!["hinge".into()],
             },
             lockstep: false,
+            capability: CAPABILITY,
         };
         vec![
             (
@@ -309,16 +380,19 @@ mod tests {
             ("action-gripper", action(12, ActionPayload::Gripper(0.75))),
             (
                 "session-control-start-episode",
-                control(ControlCommand::StartEpisode),
+                control(ControlCommand::StartEpisode, 1),
             ),
-            ("session-control-discard", control(ControlCommand::Discard)),
+            (
+                "session-control-discard",
+                control(ControlCommand::Discard, 2),
+            ),
             (
                 "session-control-end-session",
-                control(ControlCommand::EndSession),
+                control(ControlCommand::EndSession, 4),
             ),
             (
                 "session-control-end-episode",
-                control(ControlCommand::EndEpisode),
+                control(ControlCommand::EndEpisode, 3),
             ),
             (
                 "join",
@@ -427,6 +501,8 @@ mod tests {
                     assignment: Assignment {
                         session_id: "s3".into(),
                         worker_id: "w2".into(),
+                        // The new session's capability 32 × 0xaa, sealed with `s1`'s.
+                        capability: crate::auth::seal_capability(&CAPABILITY, "s3", &[0xaa; 32]),
                         ..assignment.clone()
                     },
                 }),
@@ -440,7 +516,7 @@ mod tests {
             ),
             (
                 "join-reply-assigned",
-                Message::JoinReply(JoinReply::Assigned(assignment)),
+                Message::JoinReply(JoinReply::Assigned(assignment.clone())),
             ),
             (
                 "join-reply-assigned-discrete",
@@ -460,6 +536,7 @@ mod tests {
                         names: vec!["push".into()],
                     },
                     lockstep: true,
+                    capability: [0x55; 32],
                 })),
             ),
             (
@@ -475,6 +552,25 @@ mod tests {
                     retry: true,
                 }),
             ),
+            (
+                "open-session",
+                Message::OpenSession(crate::coordinator_to_worker::OpenSession {
+                    assignment: assignment.clone(),
+                    proficiency: "better".into(),
+                    seed_base: 1000,
+                    limits: grant().grant.limits,
+                    env_options: String::new(),
+                    grant: grant(),
+                    event_key: EVENT_KEY,
+                }),
+            ),
+            (
+                "archiver-hello",
+                Message::ArchiverHello(crate::worker_to_coordinator::ArchiverHello {
+                    archiver_key: crate::auth::SigningKey::from_seed([2; 32]).public(),
+                    software_version: "0.1.0".into(),
+                }),
+            ),
             ("ack", Message::Ack),
             (
                 "refused",
@@ -482,6 +578,19 @@ mod tests {
                     reason: "no episode running".into(),
                 },
             ),
+        ]
+    }
+
+    /// Vectors that are not messages: the bytes a grant's signature covers, and the signature.
+    fn byte_vectors() -> Vec<(&'static str, Vec<u8>)> {
+        let g = grant();
+        vec![
+            (
+                "grant-signed-bytes",
+                crate::auth::signed_bytes(crate::auth::GRANT_DOMAIN, &g.grant).unwrap(),
+            ),
+            ("grant-signature", g.signature.clone()),
+            ("coordinator-public-key", g.signer.to_vec()),
         ]
     }
 
@@ -504,7 +613,12 @@ mod tests {
         let doc: Vec<(String, Vec<u8>)> = doc_vectors();
         let values = vector_values();
         let mut doc_names: Vec<&str> = doc.iter().map(|(name, _)| name.as_str()).collect();
-        let mut value_names: Vec<&str> = values.iter().map(|(name, _)| *name).collect();
+        let bytes = byte_vectors();
+        let mut value_names: Vec<&str> = values
+            .iter()
+            .map(|(name, _)| *name)
+            .chain(bytes.iter().map(|(name, _)| *name))
+            .collect();
         doc_names.sort_unstable();
         value_names.sort_unstable();
         assert_eq!(
@@ -521,6 +635,12 @@ mod tests {
             }
             assert_eq!(&decode(&encoded).unwrap(), message, "{name}");
         }
+        for (name, encoded) in &bytes {
+            let (_, documented) = doc.iter().find(|(n, _)| n == name).unwrap();
+            if encoded != documented {
+                wrong.push_str(&format!("```hex {name}\n{}\n```\n", hex_lines(encoded)));
+            }
+        }
         assert!(
             wrong.is_empty(),
             "vectors differ from docs/protocol.md; the codec says:\n{wrong}"
@@ -535,25 +655,26 @@ mod tests {
 
     #[test]
     fn empty_body_is_truncated() {
-        assert!(matches!(decode(&[1, 0]), Err(WireError::Truncated { .. })));
+        assert!(matches!(decode(&[2, 0]), Err(WireError::Truncated { .. })));
     }
 
     #[test]
     fn ack_is_six_bytes() {
         let bytes = encode(&Message::Ack).unwrap();
-        assert_eq!(bytes, [1, 0, 13, 0, 0, 0]);
+        assert_eq!(bytes, [2, 0, 13, 0, 0, 0]);
         let mut longer = bytes.clone();
         longer.push(0);
         assert_eq!(
             decode(&longer),
             Err(WireError::TrailingBytes { used: 6, extra: 1 })
         );
-        longer[..2].copy_from_slice(&2u16.to_le_bytes());
+        // A version 1 peer's frame (the same `Ack` under the old header) is refused.
+        let v1 = [1, 0, 13, 0, 0, 0];
         assert_eq!(
-            decode(&longer),
+            decode(&v1),
             Err(WireError::UnknownVersion {
-                found: 2,
-                supported: 1
+                found: 1,
+                supported: 2
             })
         );
     }

@@ -20,6 +20,12 @@ pub struct OpenSession {
     /// Simulator options of the plan line as JSON (randomisation, cameras); empty = the
     /// simulator's defaults.
     pub env_options: String,
+    /// The coordinator's signed grant: the worker opens the session only if it verifies under
+    /// the pinned coordinator key, names this worker, has not expired, and every field above
+    /// equals it.
+    pub grant: crate::auth::SignedGrant,
+    /// The session's event key (see [`crate::auth`]); its hash is in the grant.
+    pub event_key: [u8; 32],
 }
 
 /// The time limits of one session, on the wall clock (ns since the Unix epoch).
@@ -67,4 +73,7 @@ pub struct CloseSession {
     pub session_id: String,
     /// Why, forwarded to the operator.
     pub reason: String,
+    /// Let the running episode finish (and be recorded) first: the session ends at its next
+    /// episode boundary instead of now (a revoked operator, for example).
+    pub after_episode: bool,
 }

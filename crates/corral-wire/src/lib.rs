@@ -21,6 +21,7 @@
 //!     seq: 7,
 //!     sent_at_ns: 1_700_000_000_000_000_000,
 //!     payload: ActionPayload::Discrete(1),
+//!     mac: [0; 32],
 //! };
 //! let bytes = encode(&Message::Action(action.clone())).unwrap();
 //! assert_eq!(decode(&bytes).unwrap(), Message::Action(action));
@@ -29,6 +30,7 @@
 //! Architecture invariant: this crate depends on neither zenoh nor tokio. It is pure data and
 //! can be used by any tool that reads or writes corral messages.
 
+pub mod auth;
 mod codec;
 pub mod coordinator_to_client;
 pub mod coordinator_to_worker;

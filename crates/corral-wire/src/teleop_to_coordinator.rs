@@ -64,4 +64,8 @@ pub struct Assignment {
     /// Lockstep: the worker steps once per received action instead of on its clock (scripted
     /// operators and benchmarks; people drive in real time).
     pub lockstep: bool,
+    /// The session's capability: the key of every `Action` and `SessionControl` MAC. Secret:
+    /// it travels only in the operator's `JoinReply`, in `OpenSession`, and sealed in
+    /// `Reassigned`.
+    pub capability: [u8; 32],
 }

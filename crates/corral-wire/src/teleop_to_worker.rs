@@ -13,12 +13,16 @@ pub struct Action {
     /// Operator id as the client claims it. Informational: the dataset takes the operator from
     /// the coordinator's session.
     pub operator_id: String,
-    /// Strictly increasing per session; the worker drops stale or reordered actions.
+    /// Strictly increasing per session, at most [`crate::auth::MAX_SEQ_JUMP`] above the last
+    /// applied (0 before the first); the worker drops stale, reordered or far-ahead actions.
     pub seq: u64,
     /// Operator wall clock at send, ns since the Unix epoch.
     pub sent_at_ns: u64,
     /// The command itself.
     pub payload: ActionPayload,
+    /// BLAKE3 keyed with the session's capability over the framed message up to this field
+    /// ([`crate::auth::seal`]). The worker drops an action whose MAC does not verify.
+    pub mac: [u8; 32],
 }
 
 /// The command, in one of the action spaces an embodiment may declare.
@@ -83,10 +87,16 @@ impl ActionPayload {
 pub struct SessionControl {
     /// Session being controlled.
     pub session_id: String,
-    /// Operator as the client claims it (checked against the session).
+    /// Operator as the client claims it. Informational: the MAC, not this field, proves who
+    /// sent it.
     pub operator_id: String,
     /// What to do.
     pub command: ControlCommand,
+    /// Strictly increasing per session (its own counter, separate from actions'), at most
+    /// [`crate::auth::MAX_SEQ_JUMP`] above the last accepted: a replayed control is refused.
+    pub seq: u64,
+    /// BLAKE3 keyed with the session's capability over the framed message up to this field.
+    pub mac: [u8; 32],
 }
 
 /// Commands an operator can give its session.

@@ -16,17 +16,21 @@ pub struct EpisodeRecord {
 }
 
 /// Reply to [`EpisodeRecord`].
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum CommitReply {
     /// Durable in the dataset.
     Committed {
         /// Episode.
         episode_id: String,
+        /// The archiver's signed receipt; the worker deletes its copy only if it verifies.
+        receipt: crate::auth::SignedReceipt,
     },
     /// Already committed earlier with identical content; nothing written.
     AlreadyCommitted {
         /// Episode.
         episode_id: String,
+        /// The archiver's signed receipt.
+        receipt: crate::auth::SignedReceipt,
     },
     /// Not written; the worker should keep the episode and retry later.
     Failed {

@@ -28,4 +28,17 @@ pub struct EpisodeReport {
     pub meta: EpisodeMeta,
     /// Whether the archiver confirmed the commit.
     pub committed: bool,
+    /// The archiver's signed receipt. The coordinator counts an episode only on a receipt
+    /// that verifies under the archiver key it trusts, with the receipt's tags.
+    pub receipt: Option<crate::auth::SignedReceipt>,
+}
+
+/// Query on `corral/v1/coordinator/archiver`: the archiver announces the key that signs its
+/// commit receipts. The coordinator trusts it if it equals the pinned key, or on first use.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ArchiverHello {
+    /// The archiver's Ed25519 public key.
+    pub archiver_key: [u8; 32],
+    /// Archiver software version.
+    pub software_version: String,
 }

@@ -45,9 +45,16 @@ pub struct SessionEvent {
     pub at_ns: u64,
     /// What happened.
     pub kind: SessionEventKind,
+    /// BLAKE3 keyed with the session's event key (held by the worker and the coordinator
+    /// only) over the framed message up to this field. Operators may ignore it.
+    pub mac: [u8; 32],
 }
 
 /// Kinds of session event.
+// `Reassigned` carries a whole assignment (with its capability) and is far larger than the
+// other kinds. It is sent once per lost session, so the size costs nothing; boxing it would
+// change the public type for every user without changing a byte on the wire.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum SessionEventKind {
     /// An episode began; actions must now carry this episode id.
@@ -84,7 +91,9 @@ pub enum SessionEventKind {
         episodes_recorded: u32,
     },
     /// The session's worker died; the coordinator opened a new session for the operator
-    /// elsewhere. Published by the coordinator on the old session's event key.
+    /// elsewhere. Published by the coordinator on the old session's event key. The
+    /// assignment's `capability` is sealed with the old session's capability
+    /// ([`crate::auth::seal_capability`]): only the operator can open it.
     Reassigned {
         /// The new session.
         assignment: crate::teleop_to_coordinator::Assignment,

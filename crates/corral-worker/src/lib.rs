@@ -61,7 +61,26 @@ pub struct WorkerConfig {
     pub drain_timeout: Duration,
     /// Where finished episodes wait for the archiver, and how many may.
     pub spool: SpoolConfig,
+    /// Whose session grants this worker obeys.
+    pub coordinator_trust: CoordinatorTrust,
+    /// How long an operator's presence token may be gone before its session is closed.
+    pub abandon_grace: Duration,
 }
+
+/// How a worker comes to trust the coordinator key that signs session grants.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum CoordinatorTrust {
+    /// Exactly this key (`--coordinator-key`, `corral coordinator --print-key`).
+    Pinned(corral_wire::auth::Key32),
+    /// The key of the first grant that verifies is pinned (logged) and kept in the spool
+    /// directory when the spool is durable; grants of any other key are refused afterwards.
+    FirstUse,
+}
+
+/// The file beside the spool that keeps the coordinator key pinned on first use.
+pub const PINNED_COORDINATOR_FILE: &str = "coordinator.pub";
+/// The file beside the spool that keeps the last archiver key a grant named.
+pub const PINNED_ARCHIVER_FILE: &str = "archiver.pub";
 
 impl WorkerConfig {
     /// Defaults: capacity 4, commit timeout 30 s, drain 10 s, a temporary spool (see
@@ -74,7 +93,14 @@ impl WorkerConfig {
             commit_timeout: Duration::from_secs(30),
             drain_timeout: Duration::from_secs(10),
             spool: SpoolConfig::default(),
+            coordinator_trust: CoordinatorTrust::FirstUse,
+            abandon_grace: Duration::from_secs(60),
         }
+    }
+
+    /// Obeys exactly `keys.coordinator` (one process).
+    pub fn embedded(&mut self, keys: &corral_wire::auth::EmbeddedKeys) {
+        self.coordinator_trust = CoordinatorTrust::Pinned(keys.coordinator.public());
     }
 }
 
@@ -95,6 +121,9 @@ pub struct WorkerReport {
     /// Actions with a value outside the action space's bounds, applied clipped to them (the
     /// step records the action as received and what the actuators got).
     pub actions_clipped: u64,
+    /// `OpenSession` requests refused because their grant did not verify, was for another
+    /// worker, had expired, did not match the request, or was replayed.
+    pub grants_refused: u64,
 }
 
 /// Runs a worker until `shutdown` resolves.
@@ -115,6 +144,10 @@ pub async fn run(
     // run left in the spool is queued before any new episode.
     let spool = uploader::open_spool(&config.spool, &config.worker_id).await?;
     let (spool_dir, spool_temporary) = (spool.spool.clone(), spool.temporary);
+    let pins = (!spool_temporary)
+        .then(|| config.spool.dir.clone())
+        .flatten();
+    let mut trust = Trust::new(&config, pins)?;
     let bus = Bus::open(&config.bus).await?;
     let control = bus
         .queryable(&keys::worker_control(&config.worker_id), 16)
@@ -134,6 +167,7 @@ pub async fn run(
         config.commit_timeout,
         stats.clone(),
         spool,
+        trust.archiver.subscribe(),
     ));
     let (done_tx, mut done_rx) = mpsc::channel::<String>(64);
     // The sessions hosted now, for every hello: a coordinator that (re)appears, or sees this
@@ -147,8 +181,8 @@ pub async fn run(
         cancel.clone(),
     ));
 
-    let mut sessions: HashMap<String, CancellationToken> = HashMap::new();
-    let publish_hosted = |sessions: &HashMap<String, CancellationToken>| {
+    let mut sessions: HashMap<String, SessionHandle> = HashMap::new();
+    let publish_hosted = |sessions: &HashMap<String, SessionHandle>| {
         let mut ids: Vec<String> = sessions.keys().cloned().collect();
         ids.sort();
         hosted_tx.send_replace(ids);
@@ -167,9 +201,10 @@ pub async fn run(
                 let Some(request) = request else { break };
                 let reply = match &request.message {
                     Message::OpenSession(open) => {
-                        match open_session(&config, open, &sessions) {
+                        match trust.check(&config.worker_id, open).and_then(|()| open_session(&config, open, &sessions)) {
                             Ok(spec) => {
                                 let session_cancel = cancel.child_token();
+                                let stop_after = std::sync::Arc::new(session::StopAfter::default());
                                 let id = open.assignment.session_id.clone();
                                 let ctx = session::SessionContext {
                                     bus: bus.clone(),
@@ -179,12 +214,14 @@ pub async fn run(
                                     stats: stats.clone(),
                                     actions: action_stats.clone(),
                                     cancel: session_cancel.clone(),
+                                    stop_after: stop_after.clone(),
+                                    abandon_grace: config.abandon_grace,
                                 };
                                 // Declare the session's keys before confirming, so the
                                 // operator's first control query finds them.
                                 match session::open(ctx).await {
                                     Ok(prepared) => {
-                                        sessions.insert(id.clone(), session_cancel);
+                                        sessions.insert(id.clone(), SessionHandle { cancel: session_cancel, stop_after });
                                         publish_hosted(&sessions);
                                         report.sessions += 1;
                                         let done_tx = done_tx.clone();
@@ -207,9 +244,13 @@ pub async fn run(
                         }
                     }
                     Message::CloseSession(close) => {
-                        if let Some(token) = sessions.get(&close.session_id) {
-                            tracing::info!(session = %close.session_id, reason = %close.reason, "closing session on request");
-                            token.cancel();
+                        if let Some(handle) = sessions.get(&close.session_id) {
+                            tracing::info!(session = %close.session_id, reason = %close.reason, after_episode = close.after_episode, "closing session on request");
+                            if close.after_episode {
+                                handle.stop_after.request(&close.reason);
+                            } else {
+                                handle.cancel.cancel();
+                            }
                         }
                         Message::Ack
                     }
@@ -245,16 +286,149 @@ pub async fn run(
     report.actions_clipped = action_stats
         .clipped
         .load(std::sync::atomic::Ordering::Relaxed);
+    report.grants_refused = trust.refused;
     archive_bus.close().await;
     bus.close().await;
     Ok(report)
+}
+
+/// A hosted session, as the worker's control loop holds it.
+struct SessionHandle {
+    /// Ends the session now (its running episode is aborted).
+    cancel: CancellationToken,
+    /// Ends it at its next episode boundary.
+    stop_after: std::sync::Arc<session::StopAfter>,
+}
+
+/// The keys a worker trusts and the grants it has seen.
+struct Trust {
+    coordinator: Option<corral_wire::auth::Key32>,
+    first_use: bool,
+    /// Where pinned keys are kept (the spool directory, when durable).
+    pins: Option<std::path::PathBuf>,
+    /// The archiver key of the latest grant, for the uploader's receipt checks.
+    archiver: tokio::sync::watch::Sender<Option<corral_wire::auth::Key32>>,
+    /// Session ids of grants already used, with their expiry: a captured `OpenSession`
+    /// replayed before it expires is refused.
+    used: HashMap<String, u64>,
+    refused: u64,
+    logged: bool,
+}
+
+impl Trust {
+    fn new(config: &WorkerConfig, pins: Option<std::path::PathBuf>) -> Result<Trust, WorkerError> {
+        let pinned = |name: &str| -> Result<Option<corral_wire::auth::Key32>, WorkerError> {
+            match &pins {
+                Some(dir) => corral_bus::keyfile::load_pinned(&dir.join(name))
+                    .map_err(|e| WorkerError::Config(e.to_string())),
+                None => Ok(None),
+            }
+        };
+        let (coordinator, first_use) = match &config.coordinator_trust {
+            CoordinatorTrust::Pinned(k) => (Some(*k), false),
+            CoordinatorTrust::FirstUse => (pinned(PINNED_COORDINATOR_FILE)?, true),
+        };
+        let (archiver, _) = tokio::sync::watch::channel(pinned(PINNED_ARCHIVER_FILE)?);
+        Ok(Trust {
+            coordinator,
+            first_use,
+            pins,
+            archiver,
+            used: HashMap::new(),
+            refused: 0,
+            logged: false,
+        })
+    }
+
+    /// Checks an `OpenSession`'s grant; `Err(reason)` is the refusal sent back.
+    fn check(&mut self, worker_id: &str, open: &OpenSession) -> Result<(), String> {
+        let result = self.problem(worker_id, open);
+        if let Err(why) = &result {
+            self.refused += 1;
+            if !self.logged {
+                self.logged = true;
+                tracing::warn!(
+                    why,
+                    "refusing OpenSession: its grant does not hold (logged once; counted in the report)"
+                );
+            }
+        }
+        result
+    }
+
+    fn problem(&mut self, worker_id: &str, open: &OpenSession) -> Result<(), String> {
+        use corral_wire::auth::{hash, hex};
+        let g = &open.grant;
+        match self.coordinator {
+            Some(k) => g.verify(&k).map_err(|e| format!("grant: {e}"))?,
+            None if self.first_use => g.verify_self_signed().map_err(|e| format!("grant: {e}"))?,
+            None => return Err("no coordinator key is trusted".into()),
+        }
+        let grant = &g.grant;
+        let a = &open.assignment;
+        if grant.worker_id != worker_id {
+            return Err(format!(
+                "grant is for worker `{}`, not `{worker_id}`",
+                grant.worker_id
+            ));
+        }
+        let now = corral_wire::unix_now_ns();
+        if now > grant.expires_at_ns {
+            return Err(format!(
+                "grant expired {:.1} s ago",
+                (now - grant.expires_at_ns) as f64 / 1e9
+            ));
+        }
+        let same = grant.operator_id == a.operator_id
+            && grant.session_id == a.session_id
+            && grant.worker_id == a.worker_id
+            && grant.task_id == a.task_id
+            && grant.embodiment == a.embodiment
+            && grant.max_episodes == a.max_episodes
+            && grant.lockstep == a.lockstep
+            && grant.control_rate_hz.to_bits() == a.control_rate_hz.to_bits()
+            && grant.proficiency == open.proficiency
+            && grant.seed_base == open.seed_base
+            && grant.limits == open.limits
+            && grant.env_options_hash == hash(open.env_options.as_bytes())
+            && grant.capability_hash == hash(&a.capability)
+            && grant.event_key_hash == hash(&open.event_key);
+        if !same {
+            return Err("the request does not match its grant".into());
+        }
+        self.used.retain(|_, expires| *expires >= now);
+        if self.used.contains_key(&grant.session_id) {
+            return Err(format!("grant for `{}` already used", grant.session_id));
+        }
+        self.used
+            .insert(grant.session_id.clone(), grant.expires_at_ns);
+        if self.coordinator.is_none() {
+            tracing::warn!(key = %hex(&g.signer), "trusting the coordinator key on first use (pin it with --coordinator-key)");
+            self.coordinator = Some(g.signer);
+            self.store(PINNED_COORDINATOR_FILE, &g.signer);
+        }
+        if grant.archiver_key != [0; 32] && *self.archiver.borrow() != Some(grant.archiver_key) {
+            tracing::info!(key = %hex(&grant.archiver_key), "archiver key from the coordinator's grant");
+            self.archiver.send_replace(Some(grant.archiver_key));
+            self.store(PINNED_ARCHIVER_FILE, &grant.archiver_key);
+        }
+        Ok(())
+    }
+
+    fn store(&self, name: &str, key: &corral_wire::auth::Key32) {
+        if let Some(dir) = &self.pins
+            && let Err(e) = corral_bus::keyfile::store_public_key(&dir.join(name), key)
+        {
+            tracing::warn!(error = %e, "pinned key not stored; it holds until the worker stops");
+        }
+    }
 }
 
 /// Checks whether a session can be opened here; `Err(reason)` is sent back to the coordinator.
 fn open_session(
     config: &WorkerConfig,
     open: &OpenSession,
-    sessions: &HashMap<String, CancellationToken>,
+    sessions: &HashMap<String, SessionHandle>,
 ) -> Result<corral_sim::EnvSpec, String> {
     let a = &open.assignment;
     if !keys::is_valid_id(&a.session_id) {

@@ -11,6 +11,7 @@ use std::time::Duration;
 
 use corral_bus::{Bus, Latest, Publisher, Qos, Queryable, Received, Request, keys};
 use corral_sim::Env;
+use corral_wire::auth::{self, Key32};
 use corral_wire::coordinator_to_worker::OpenSession;
 use corral_wire::record::{CameraImage, EpisodeMeta, EpisodeOutcome, Step, StepTimes};
 use corral_wire::teleop_to_worker::{Action, ActionPayload, ControlCommand};
@@ -41,8 +42,27 @@ fn instant_at(wall_ns: u64) -> tokio::time::Instant {
     tokio::time::Instant::now() + wait.min(Duration::from_secs(365 * 24 * 3600))
 }
 
+/// Tells the operator the session's time limits (if it has any).
+async fn announce_limits(
+    events: &Events,
+    sid: &str,
+    limits: corral_wire::coordinator_to_worker::SessionLimits,
+) {
+    if limits.ends_at_ns != u64::MAX {
+        event(
+            events,
+            sid,
+            SessionEventKind::Limits {
+                ends_at_ns: limits.ends_at_ns,
+                grace_s: limits.grace_s,
+            },
+        )
+        .await;
+    }
+}
+
 async fn warn_operator(
-    events: &Publisher,
+    events: &Events,
     sid: &str,
     limits: corral_wire::coordinator_to_worker::SessionLimits,
 ) {
@@ -68,6 +88,30 @@ pub(crate) struct SessionContext {
     pub stats: std::sync::Arc<crate::uploader::UploadStats>,
     pub actions: std::sync::Arc<ActionStats>,
     pub cancel: CancellationToken,
+    /// How long the operator's presence may be gone before the session is closed.
+    pub abandon_grace: Duration,
+    /// Set when the coordinator asks to close the session after its running episode.
+    pub stop_after: std::sync::Arc<StopAfter>,
+}
+
+/// A request to end a session at its next episode boundary, with its reason.
+#[derive(Debug, Default)]
+pub(crate) struct StopAfter {
+    reason: std::sync::Mutex<Option<String>>,
+    notify: tokio::sync::Notify,
+}
+
+impl StopAfter {
+    pub(crate) fn request(&self, reason: &str) {
+        if let Ok(mut r) = self.reason.lock() {
+            r.get_or_insert_with(|| reason.to_string());
+        }
+        self.notify.notify_one();
+    }
+
+    fn requested(&self) -> Option<String> {
+        self.reason.lock().ok().and_then(|r| r.clone())
+    }
 }
 
 /// The worker's action counters, summed over its sessions (reported in
@@ -85,6 +129,10 @@ pub(crate) struct ActionStats {
 #[derive(Debug, Default)]
 struct Rejections {
     stale: u64,
+    /// A sequence number more than [`auth::MAX_SEQ_JUMP`] ahead of the last applied.
+    far_ahead: u64,
+    /// No valid MAC: not from the session's operator.
+    forged: u64,
     wrong_episode: u64,
     invalid: u64,
     foreign: u64,
@@ -96,6 +144,8 @@ impl Rejections {
     fn note(&mut self, session: &str, kind: &'static str, detail: &str) {
         let counter = match kind {
             "stale" => &mut self.stale,
+            "far_ahead" => &mut self.far_ahead,
+            "forged" => &mut self.forged,
             "wrong_episode" => &mut self.wrong_episode,
             "invalid" => &mut self.invalid,
             _ => &mut self.foreign,
@@ -123,15 +173,73 @@ impl Rejections {
     }
 
     fn rejected(&self) -> u64 {
-        self.stale + self.wrong_episode + self.invalid + self.foreign
+        self.stale + self.far_ahead + self.forged + self.wrong_episode + self.invalid + self.foreign
     }
 }
 
 struct Channels {
     actions: Latest,
     control: Queryable,
+    /// Checks every control request's MAC and sequence number.
+    door: Door,
     obs: Publisher,
-    events: Publisher,
+    events: Events,
+}
+
+/// A session's event publisher, which seals every event with the session's event key.
+struct Events {
+    publisher: Publisher,
+    key: Key32,
+}
+
+/// The session's door for control requests: only its operator (who holds the capability) gets
+/// in, each request once.
+struct Door {
+    capability: Key32,
+    last_seq: Option<u64>,
+    /// Requests turned away (bad MAC, replayed or far-ahead seq), logged once.
+    refused: u64,
+}
+
+impl Door {
+    fn check(&mut self, sid: &str, message: &Message) -> Result<(), String> {
+        let why = match message {
+            Message::SessionControl(c) => {
+                if auth::verify(message, &self.capability).is_err() {
+                    Some("bad MAC: not signed with this session's capability".to_string())
+                } else if !auth::seq_acceptable(self.last_seq, c.seq) {
+                    Some(format!(
+                        "control seq {} refused (last accepted {:?}; each control needs a new seq, at most {} ahead)",
+                        c.seq,
+                        self.last_seq,
+                        auth::MAX_SEQ_JUMP
+                    ))
+                } else {
+                    None
+                }
+            }
+            _ => None,
+        };
+        match why {
+            None => {
+                if let Message::SessionControl(c) = message {
+                    self.last_seq = Some(c.seq);
+                }
+                Ok(())
+            }
+            Some(why) => {
+                self.refused += 1;
+                if self.refused == 1 {
+                    tracing::warn!(
+                        session = sid,
+                        why,
+                        "refusing a control request (logged once per session)"
+                    );
+                }
+                Err(why)
+            }
+        }
+    }
 }
 
 enum EpisodeEnd {
@@ -167,10 +275,18 @@ pub(crate) async fn open(ctx: SessionContext) -> Result<Prepared, WorkerError> {
             .bus
             .publisher(&keys::session_obs(&op, &sid), Qos::Teleop)
             .await?,
-        events: ctx
-            .bus
-            .publisher(&keys::session_event(&op, &sid), Qos::Reliable)
-            .await?,
+        events: Events {
+            publisher: ctx
+                .bus
+                .publisher(&keys::session_event(&op, &sid), Qos::Reliable)
+                .await?,
+            key: ctx.open.event_key,
+        },
+        door: Door {
+            capability: ctx.open.assignment.capability,
+            last_seq: None,
+            refused: 0,
+        },
     };
     Ok(Prepared { ctx, env, ch })
 }
@@ -185,21 +301,20 @@ pub(crate) async fn run(prepared: Prepared) -> Result<(), WorkerError> {
     let a = &ctx.open.assignment;
     let sid = a.session_id.clone();
     tracing::info!(session = %sid, operator = %a.operator_id, task = %a.task_id, "session open");
+    let abandoned = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let watcher = tokio::spawn(watch_operator(
+        ctx.bus.clone(),
+        a.operator_id.clone(),
+        sid.clone(),
+        ctx.abandon_grace,
+        ctx.cancel.clone(),
+        abandoned.clone(),
+    ));
     let mut rejections = Rejections::default();
     let mut last_seq: Option<u64> = None;
     let mut index: u32 = 0;
     let limits = ctx.open.limits;
-    if limits.ends_at_ns != u64::MAX {
-        event(
-            &ch.events,
-            &sid,
-            SessionEventKind::Limits {
-                ends_at_ns: limits.ends_at_ns,
-                grace_s: limits.grace_s,
-            },
-        )
-        .await;
-    }
+    announce_limits(&ch.events, &sid, limits).await;
     let mut warned = false;
     // Whether `env` has run an episode since it was built.
     let mut used = false;
@@ -207,9 +322,13 @@ pub(crate) async fn run(prepared: Prepared) -> Result<(), WorkerError> {
         if index >= a.max_episodes {
             break format!("episode limit of {} reached", a.max_episodes);
         }
+        if let Some(reason) = ctx.stop_after.requested() {
+            break format!("closed by the coordinator: {reason}");
+        }
         // Between episodes: wait for the operator, the warning time, or the session's end.
         let request = tokio::select! {
             () = ctx.cancel.cancelled() => break "session closed by the worker".to_string(),
+            () = ctx.stop_after.notify.notified() => continue,
             () = tokio::time::sleep_until(instant_at(limits.ends_at_ns)) => {
                 break SESSION_LIMIT_REACHED.to_string();
             }
@@ -223,12 +342,17 @@ pub(crate) async fn run(prepared: Prepared) -> Result<(), WorkerError> {
         let Some(request) = request else {
             break "bus closed".to_string();
         };
-        match command_of(&request, &sid) {
+        match command_of(&request, &sid, &mut ch.door) {
             Ok(ControlCommand::StartEpisode) if unix_now_ns() >= limits.ends_at_ns => {
                 reply(request, refused(SESSION_LIMIT_REACHED)).await;
                 break SESSION_LIMIT_REACHED.to_string();
             }
-            Ok(ControlCommand::StartEpisode) => reply(request, Message::Ack).await,
+            Ok(ControlCommand::StartEpisode) => {
+                reply(request, Message::Ack).await;
+                // Again before every episode: a client that subscribed to the events only
+                // after its JoinReply missed the one sent when the session opened.
+                announce_limits(&ch.events, &sid, limits).await;
+            }
             Ok(ControlCommand::EndSession) => {
                 reply(request, Message::Ack).await;
                 break "ended by the operator".to_string();
@@ -301,6 +425,15 @@ pub(crate) async fn run(prepared: Prepared) -> Result<(), WorkerError> {
             break "session closed by the worker".to_string();
         }
     };
+    watcher.abort();
+    let close_reason = if abandoned.load(std::sync::atomic::Ordering::Relaxed) {
+        format!(
+            "the operator was gone for {} s; the session is closed (a running episode is discarded)",
+            ctx.abandon_grace.as_secs()
+        )
+    } else {
+        close_reason
+    };
     event(
         &ch.events,
         &sid,
@@ -311,6 +444,9 @@ pub(crate) async fn run(prepared: Prepared) -> Result<(), WorkerError> {
     )
     .await;
     tracing::info!(session = %sid, reason = %close_reason, ?rejections, "session closed");
+    // For a while, control requests still get an answer instead of silence.
+    let Channels { control, .. } = ch;
+    tokio::spawn(answer_closed(control, close_reason));
     use std::sync::atomic::Ordering::Relaxed;
     ctx.actions
         .rejected
@@ -319,7 +455,8 @@ pub(crate) async fn run(prepared: Prepared) -> Result<(), WorkerError> {
     Ok(())
 }
 
-fn command_of(request: &Request, sid: &str) -> Result<ControlCommand, String> {
+fn command_of(request: &Request, sid: &str, door: &mut Door) -> Result<ControlCommand, String> {
+    door.check(sid, &request.message)?;
     match &request.message {
         Message::SessionControl(c) if c.session_id == sid => Ok(c.command.clone()),
         Message::SessionControl(c) => Err(format!(
@@ -327,6 +464,63 @@ fn command_of(request: &Request, sid: &str) -> Result<ControlCommand, String> {
             c.session_id
         )),
         other => Err(format!("session control does not accept {}", other.kind())),
+    }
+}
+
+/// How long a closed session's control key keeps answering `Refused`.
+const CLOSED_LINGER: Duration = Duration::from_secs(30);
+
+async fn answer_closed(control: Queryable, reason: String) {
+    let until = tokio::time::Instant::now() + CLOSED_LINGER;
+    let why = format!("the session is closed: {reason}");
+    loop {
+        tokio::select! {
+            () = tokio::time::sleep_until(until) => return,
+            r = control.recv() => match r {
+                Some(request) => reply(request, refused(&why)).await,
+                None => return,
+            },
+        }
+    }
+}
+
+/// Cancels the session once its operator's presence token has been gone for `grace` (also when
+/// it never appeared): an abandoned session frees its slot instead of waiting for its limit.
+async fn watch_operator(
+    bus: Bus,
+    operator: String,
+    sid: String,
+    grace: Duration,
+    cancel: CancellationToken,
+    abandoned: std::sync::Arc<std::sync::atomic::AtomicBool>,
+) {
+    let watch = match bus.watch_alive(&keys::alive_operator(&operator)).await {
+        Ok(w) => w,
+        Err(e) => {
+            tracing::warn!(session = %sid, error = %e, "cannot watch the operator's presence; the session closes only at its limit");
+            return;
+        }
+    };
+    let mut present = false;
+    loop {
+        let presence = if present {
+            watch.recv().await
+        } else {
+            match tokio::time::timeout(grace, watch.recv()).await {
+                Ok(p) => p,
+                Err(_) => {
+                    tracing::warn!(session = %sid, operator = %operator, grace_s = grace.as_secs(), "operator gone; closing the session");
+                    abandoned.store(true, std::sync::atomic::Ordering::Relaxed);
+                    cancel.cancel();
+                    return;
+                }
+            }
+        };
+        match presence {
+            Some(corral_bus::Presence::Joined(_)) => present = true,
+            Some(corral_bus::Presence::Left(_)) => present = false,
+            None => return,
+        }
     }
 }
 
@@ -342,13 +536,21 @@ async fn reply(request: Request, message: Message) {
     }
 }
 
-async fn event(events: &Publisher, sid: &str, kind: SessionEventKind) {
-    let message = Message::SessionEvent(SessionEvent {
+async fn event(events: &Events, sid: &str, kind: SessionEventKind) {
+    let mut message = Message::SessionEvent(SessionEvent {
         session_id: sid.to_string(),
         at_ns: unix_now_ns(),
         kind,
+        mac: [0; 32],
     });
-    if let Err(e) = events.put(&message).await {
+    let sealed = match auth::seal(&mut message, &events.key) {
+        Ok(bytes) => bytes,
+        Err(e) => {
+            tracing::warn!(session = sid, error = %e, "session event not sealed");
+            return;
+        }
+    };
+    if let Err(e) = events.publisher.put_bytes(sealed).await {
         tracing::warn!(session = sid, error = %e, "session event not sent");
     }
 }
@@ -375,11 +577,23 @@ fn accept(
     sid: &str,
     episode_id: &str,
     space: &corral_wire::record::ActionSpace,
+    capability: &Key32,
     last_seq: &mut Option<u64>,
     rejections: &mut Rejections,
 ) -> Option<Current> {
-    let Message::Action(action) = received.message else {
+    if !matches!(received.message, Message::Action(_)) {
         rejections.note(sid, "foreign", received.message.kind());
+        return None;
+    }
+    if auth::verify(&received.message, capability).is_err() {
+        rejections.note(
+            sid,
+            "forged",
+            "bad MAC: not signed with this session's capability",
+        );
+        return None;
+    }
+    let Message::Action(action) = received.message else {
         return None;
     };
     if action.session_id != sid {
@@ -392,6 +606,19 @@ fn accept(
     }
     if last_seq.is_some_and(|last| action.seq <= last) {
         rejections.note(sid, "stale", &format!("seq {}", action.seq));
+        return None;
+    }
+    if !auth::seq_acceptable(*last_seq, action.seq) {
+        rejections.note(
+            sid,
+            "far_ahead",
+            &format!(
+                "seq {} is more than {} above the last applied {:?}",
+                action.seq,
+                auth::MAX_SEQ_JUMP,
+                last_seq
+            ),
+        );
         return None;
     }
     let (applied, clipped) = corral_sim::clip_action(space, &action.payload);
@@ -585,7 +812,7 @@ async fn run_episode(
                 ));
             }
             Wake::Control(Some(request)) => {
-                match command_of(&request, sid) {
+                match command_of(&request, sid, &mut ch.door) {
                     Ok(ControlCommand::Discard) => {
                         reply(request, Message::Ack).await;
                         event(
@@ -645,6 +872,7 @@ async fn run_episode(
                     sid,
                     &episode_id,
                     &spec.action_space,
+                    &a.capability,
                     last_seq,
                     rejections,
                 ) {
@@ -659,6 +887,7 @@ async fn run_episode(
                         sid,
                         &episode_id,
                         &spec.action_space,
+                        &a.capability,
                         last_seq,
                         rejections,
                     )
@@ -760,19 +989,55 @@ mod tests {
         }
     }
 
+    const CAP: Key32 = [1; 32];
+
     fn received(seq: u64, episode_id: &str, torque: f64) -> Received {
+        received_with(seq, episode_id, torque, &CAP)
+    }
+
+    fn received_with(seq: u64, episode_id: &str, torque: f64, key: &Key32) -> Received {
+        let mut message = Message::Action(Action {
+            session_id: "s1".into(),
+            episode_id: episode_id.into(),
+            operator_id: "alice".into(),
+            seq,
+            sent_at_ns: 1,
+            payload: ActionPayload::JointEfforts(vec![torque]),
+            mac: [0; 32],
+        });
+        auth::seal(&mut message, key).unwrap();
         Received {
             key: keys::session_action("alice", "s1"),
-            message: Message::Action(Action {
-                session_id: "s1".into(),
-                episode_id: episode_id.into(),
-                operator_id: "alice".into(),
-                seq,
-                sent_at_ns: 1,
-                payload: ActionPayload::JointEfforts(vec![torque]),
-            }),
+            message,
             received_ns: 2,
         }
+    }
+
+    #[test]
+    fn forged_and_far_ahead_actions_never_reach_physics_nor_move_the_counter() {
+        let (mut last, mut rej) = (None, Rejections::default());
+        let mut take = |r: Received| {
+            accept(r, "s1", "s1-e000", &space(), &CAP, &mut last, &mut rej).map(|c| c.action.seq)
+        };
+        // Another session's key, or no MAC at all.
+        assert_eq!(take(received_with(1, "s1-e000", 0.5, &[2; 32])), None);
+        let mut unsealed = received(1, "s1-e000", 0.5);
+        if let Message::Action(a) = &mut unsealed.message {
+            a.mac = [0; 32];
+        }
+        assert_eq!(take(unsealed), None);
+        // The lock-out attempt: u64::MAX, even correctly sealed, is too far ahead.
+        assert_eq!(take(received(u64::MAX, "s1-e000", 0.5)), None);
+        assert_eq!(take(received(auth::MAX_SEQ_JUMP + 1, "s1-e000", 0.5)), None);
+        // The owner is not locked out.
+        assert_eq!(take(received(1, "s1-e000", 0.5)), Some(1));
+        assert_eq!(take(received(2 + auth::MAX_SEQ_JUMP, "s1-e000", 0.5)), None);
+        assert_eq!(
+            take(received(1 + auth::MAX_SEQ_JUMP, "s1-e000", 0.5)),
+            Some(1 + auth::MAX_SEQ_JUMP)
+        );
+        let _ = take;
+        assert_eq!((rej.forged, rej.far_ahead), (2, 3));
     }
 
     /// The control loop steps physics only with what `accept` returns, so an action it turns
@@ -786,6 +1051,7 @@ mod tests {
                 "s1",
                 "s1-e000",
                 &space(),
+                &CAP,
                 &mut last,
                 &mut rej,
             )
@@ -827,6 +1093,7 @@ mod tests {
             "s1",
             "s1-e000",
             &space(),
+            &CAP,
             &mut last,
             &mut rej,
         )
@@ -843,6 +1110,7 @@ mod tests {
                     "s1",
                     "s1-e000",
                     &space(),
+                    &CAP,
                     &mut last,
                     &mut rej
                 )
@@ -857,6 +1125,7 @@ mod tests {
                 "s1",
                 "s1-e000",
                 &space(),
+                &CAP,
                 &mut last,
                 &mut rej
             )
@@ -868,6 +1137,7 @@ mod tests {
             "s1",
             "s1-e000",
             &space(),
+            &CAP,
             &mut last,
             &mut rej,
         )

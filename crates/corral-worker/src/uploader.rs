@@ -5,11 +5,15 @@
 //! waits for room in the spool ([`crate::SpoolConfig`] bounds it), writes it durably
 //! ([`crate::spool`]) and only then queues it for delivery; the deliverer sends spooled episodes
 //! one at a time, oldest first, retrying until the archiver answers. `Committed` or
-//! `AlreadyCommitted` deletes the file and frees its room; `Refused` (permanent) moves it to
-//! `rejected/`, except a refusal whose reason starts with [`QUARANTINED_PREFIX`]: the episode is
-//! durable in the dataset (in quarantine), so the file is deleted; anything else (no archiver, `Failed`, a timeout) is retried with backoff,
-//! forever — the file stays. Episodes found in the spool at start are delivered first.
-//! The coordinator hears of an episode only after the archiver answered.
+//! `AlreadyCommitted` with a receipt the trusted archiver signed (the archiver key comes in the
+//! coordinator's signed grants) deletes the file and frees its room — also when the receipt
+//! says the episode is in quarantine (durable, never counted); such a reply without a valid
+//! receipt is retried, so a queryable that impersonates the archiver cannot make an episode
+//! vanish. The query goes to every archiver queryable, and a valid receipt wins over any other
+//! reply. `Refused` (permanent) moves it to `rejected/` (kept); anything else (no archiver,
+//! `Failed`, a timeout) is retried with backoff, forever — the file stays. Episodes found in the
+//! spool at start are delivered first. The coordinator hears of an episode only after the
+//! archiver answered, with the receipt.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -18,6 +22,7 @@ use std::time::Duration;
 
 use corral_bus::{Bus, keys};
 use corral_wire::Message;
+use corral_wire::auth::Key32;
 use corral_wire::record::EpisodeMeta;
 use corral_wire::worker_to_archiver::{CommitReply, EpisodeRecord};
 use corral_wire::worker_to_coordinator::EpisodeReport;
@@ -29,10 +34,6 @@ use crate::spool::{Spool, SpoolConfig};
 /// Finished episodes handed from the sessions to the spooler. When full, the session waits
 /// (nothing dropped); the spool's own bounds are what make it fill.
 pub(crate) const HANDOFF_QUEUE: usize = 1;
-
-/// Start of the reason of a `Refused` reply for an episode the archiver committed in quarantine
-/// (`docs/protocol.md`): durable, but never counted.
-pub(crate) const QUARANTINED_PREFIX: &str = "quarantined:";
 
 /// Counts shared by the sessions (which queue episodes) and the uploader (which delivers them),
 /// readable even if the uploader is stopped mid-retry.
@@ -188,6 +189,7 @@ pub(crate) async fn run(
     commit_timeout: Duration,
     stats: Arc<UploadStats>,
     open: OpenSpool,
+    archiver: tokio::sync::watch::Receiver<Option<Key32>>,
 ) {
     let OpenSpool {
         spool,
@@ -232,7 +234,7 @@ pub(crate) async fn run(
         );
     }
     let spooler = tokio::spawn(spool_episodes(handoff, spool.clone(), room, ready_tx));
-    deliver(bus, ready_rx, commit_timeout, stats, spool).await;
+    deliver(bus, ready_rx, commit_timeout, stats, spool, archiver).await;
     if let Err(e) = spooler.await {
         tracing::warn!(error = %e, "spooler task failed");
     }
@@ -324,12 +326,36 @@ enum Verdict {
     Retry,
 }
 
+/// Whether a commit reply may release the episode `id`: a `Committed` or `AlreadyCommitted`
+/// only with a receipt for it that the trusted archiver signed. Any other reply (`Failed`,
+/// `Refused`, a bad receipt) is taken only when no reply proves itself, so an impostor's
+/// refusal never wins over the archiver's receipt.
+fn check_reply(message: &Message, id: &str, archiver: Option<Key32>) -> Result<(), String> {
+    match message {
+        Message::CommitReply(
+            CommitReply::Committed { receipt, .. } | CommitReply::AlreadyCommitted { receipt, .. },
+        ) => {
+            let trusted = archiver.ok_or("no archiver key is trusted yet (no session granted)")?;
+            receipt.verify(&trusted).map_err(|e| e.to_string())?;
+            if receipt.receipt.episode_id != id {
+                return Err(format!(
+                    "receipt for `{}`, not `{id}`",
+                    receipt.receipt.episode_id
+                ));
+            }
+            Ok(())
+        }
+        other => Err(format!("{} carries no receipt", other.kind())),
+    }
+}
+
 async fn deliver(
     bus: Bus,
     mut ready: mpsc::Receiver<Entry>,
     commit_timeout: Duration,
     stats: Arc<UploadStats>,
     spool: Arc<Spool>,
+    archiver: tokio::sync::watch::Receiver<Option<Key32>>,
 ) {
     let (reports, reports_rx) = mpsc::channel(REPORT_QUEUE);
     // Reports are idempotent and the coordinator may be restarting: each is retried until
@@ -358,20 +384,40 @@ async fn deliver(
             (None, None) => continue,
         };
         let mut backoff = Duration::from_millis(100);
+        let mut receipt_of = None;
         let verdict = loop {
-            let verdict = match bus
-                .query_bytes(keys::ARCHIVER_COMMIT, bytes.clone(), commit_timeout)
-                .await
-            {
+            let trusted = *archiver.borrow();
+            let answer = bus
+                .query_accepting(keys::ARCHIVER_COMMIT, bytes.clone(), commit_timeout, |m| {
+                    check_reply(m, &id, trusted)
+                })
+                .await;
+            let verdict = match answer {
+                Ok(
+                    ref m @ Message::CommitReply(
+                        CommitReply::Committed { .. } | CommitReply::AlreadyCommitted { .. },
+                    ),
+                ) if check_reply(m, &id, trusted).is_err() => {
+                    tracing::warn!(episode = %id, "no commit reply with a valid receipt; will retry");
+                    Verdict::Retry
+                }
                 Ok(Message::CommitReply(
-                    CommitReply::Committed { .. } | CommitReply::AlreadyCommitted { .. },
-                )) => Verdict::Stored,
+                    CommitReply::Committed { receipt, .. }
+                    | CommitReply::AlreadyCommitted { receipt, .. },
+                )) if receipt.receipt.quarantined => {
+                    receipt_of = Some(receipt);
+                    Verdict::Quarantined("committed in quarantine".into())
+                }
+                Ok(Message::CommitReply(
+                    CommitReply::Committed { receipt, .. }
+                    | CommitReply::AlreadyCommitted { receipt, .. },
+                )) => {
+                    receipt_of = Some(receipt);
+                    Verdict::Stored
+                }
                 Ok(Message::CommitReply(CommitReply::Failed { reason, .. })) => {
                     tracing::warn!(episode = %id, reason = %reason, "archiver could not commit; will retry");
                     Verdict::Retry
-                }
-                Ok(Message::Refused { reason }) if reason.starts_with(QUARANTINED_PREFIX) => {
-                    Verdict::Quarantined(reason)
                 }
                 Ok(Message::Refused { reason }) => Verdict::Refused(reason),
                 Ok(other) => {
@@ -427,6 +473,7 @@ async fn deliver(
             .send(Message::EpisodeReport(EpisodeReport {
                 meta: entry.meta,
                 committed,
+                receipt: receipt_of,
             }))
             .await;
         // `entry` (and its room in the spool) is released here.

@@ -55,6 +55,11 @@ spec:
         - name: archiver
           image: corral:latest
           imagePullPolicy: IfNotPresent
+          # Plain tcp/ across the cluster network: corral refuses it beyond loopback unless
+          # told it is meant (`--insecure` of every role and probe; components/tls turns it off).
+          env:
+            - name: CORRAL_INSECURE
+              value: "true"
           args:
             - --config
             - /etc/corral/config/corral.toml
@@ -63,6 +68,10 @@ spec:
             - tcp/router.corral.svc.cluster.local:7447
             - --out
             - /var/lib/corral/data
+            # The receipt-signing key, on the claim too: a rescheduled archiver keeps the key
+            # the coordinator pinned.
+            - --key
+            - /var/lib/corral/data/archiver.key
           # Ready: its liveliness token is on the bus (`corral health archiver`, run by path:
           # the image has no shell). No liveness probe: restarting the archiver during a router
           # outage would help nothing; it exits non-zero when the dataset cannot be written,

@@ -63,6 +63,11 @@ spec:
         - name: coordinator
           image: corral:latest
           imagePullPolicy: IfNotPresent
+          # Plain tcp/ across the cluster network: corral refuses it beyond loopback unless
+          # told it is meant (`--insecure` of every role and probe; components/tls turns it off).
+          env:
+            - name: CORRAL_INSECURE
+              value: "true"
           args:
             - --config
             - /etc/corral/config/coordinator.toml

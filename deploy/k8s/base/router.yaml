@@ -46,6 +46,11 @@ spec:
           # The image is built and loaded on the nodes, not pulled (`:latest` would default to
           # Always). With a registry, set the image in kustomization.yaml (`images:`).
           imagePullPolicy: IfNotPresent
+          # Plain tcp/ across the cluster network: corral refuses it beyond loopback unless
+          # told it is meant (`--insecure` of every role and probe; components/tls turns it off).
+          env:
+            - name: CORRAL_INSECURE
+              value: "true"
           args:
             - router
             - --listen

@@ -72,6 +72,10 @@ async fn a_dead_workers_session_is_reassigned_within_two_seconds() {
         .unwrap(),
     );
     cfg.episodes_per_session = 5;
+    // Joins wait until an archiver key is trusted; this test has no archiver.
+    cfg.archiver_trust = corral_coordinator::ArchiverTrust::Pinned(
+        corral_wire::auth::SigningKey::from_seed([9; 32]).public(),
+    );
     let coordinator = tokio::spawn(corral_coordinator::run(cfg, std::future::pending(), None));
     // w1 has more free slots, so it gets the session.
     let (w1, w1_alive) = fake_worker(&endpoint, "w1", 4).await;
@@ -86,7 +90,7 @@ async fn a_dead_workers_session_is_reassigned_within_two_seconds() {
         software_version: "test".into(),
     });
     let Message::JoinReply(JoinReply::Assigned(a)) = client
-        .query(keys::COORDINATOR_JOIN, &join, T)
+        .query(&keys::coordinator_join("alice"), &join, T)
         .await
         .unwrap()
     else {

@@ -33,7 +33,13 @@ fn config(endpoint: &str, state: &std::path::Path) -> CoordinatorConfig {
     );
     c.episodes_per_session = 3;
     c.state_path = Some(state.to_path_buf());
+    c.archiver_trust = corral_coordinator::ArchiverTrust::Pinned(archiver().public());
     c
+}
+
+/// The stand-in archiver's receipt key.
+fn archiver() -> corral_wire::auth::SigningKey {
+    corral_wire::auth::SigningKey::from_seed([9; 32])
 }
 
 /// Says hello as worker `w1` until the coordinator answers.
@@ -68,8 +74,29 @@ async fn status(bus: &Bus) -> Status {
 }
 
 async fn send_report(bus: &Bus, a: &Assignment, k: u32, committed: bool, success: bool) {
+    let outcome = if success {
+        EpisodeOutcome::Success
+    } else {
+        EpisodeOutcome::Failure
+    };
+    // What the archiver signs for a committed episode.
+    let receipt = archiver()
+        .sign_receipt(corral_wire::auth::CommitReceipt {
+            episode_id: format!("{}-e{k:03}", a.session_id),
+            session_id: a.session_id.clone(),
+            operator_id: a.operator_id.clone(),
+            task_id: a.task_id.clone(),
+            embodiment: a.embodiment.clone(),
+            outcome,
+            success,
+            length: 10,
+            quarantined: !committed,
+            at_ns: 0,
+        })
+        .unwrap();
     let report = Message::EpisodeReport(EpisodeReport {
         committed,
+        receipt: Some(receipt),
         meta: EpisodeMeta {
             episode_id: format!("{}-e{k:03}", a.session_id),
             task_id: a.task_id.clone(),
@@ -156,7 +183,7 @@ async fn a_killed_coordinator_restarts_on_its_state_file_with_exact_counts() {
         software_version: "test".into(),
     });
     let Message::JoinReply(JoinReply::Assigned(a)) = client
-        .query(keys::COORDINATOR_JOIN, &join, T)
+        .query(&keys::coordinator_join("alice"), &join, T)
         .await
         .unwrap()
     else {
@@ -194,7 +221,7 @@ async fn a_killed_coordinator_restarts_on_its_state_file_with_exact_counts() {
     assert_eq!((late.plan[0].successes, late.plan[0].committed), (2, 3));
     // The operator may join again; 2 successes are still wanted.
     let Message::JoinReply(JoinReply::Assigned(b)) = client
-        .query(keys::COORDINATOR_JOIN, &join, T)
+        .query(&keys::coordinator_join("alice"), &join, T)
         .await
         .unwrap()
     else {

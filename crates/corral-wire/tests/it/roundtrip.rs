@@ -41,6 +41,28 @@ proptest! {
             prop_assert_eq!(encode(&decoded).unwrap(), bytes);
         }
     }
+
+    /// A sealed action or control verifies after the trip, and any changed byte either stops
+    /// it decoding or breaks its MAC: what the worker checks is exactly what was sent.
+    #[test]
+    fn sealed_messages_verify_and_any_change_is_caught(
+        action in crate::strategies::action(),
+        control in crate::strategies::session_control(),
+        key in any::<[u8; 32]>(),
+        at in any::<prop::sample::Index>(),
+        flip in 1u8..=255,
+    ) {
+        for mut message in [Message::Action(action), Message::SessionControl(control)] {
+            let mut bytes = corral_wire::auth::seal(&mut message, &key).unwrap();
+            let received = decode(&bytes).unwrap();
+            prop_assert!(corral_wire::auth::verify(&received, &key).is_ok());
+            let i = at.index(bytes.len());
+            bytes[i] ^= flip;
+            if let Ok(changed) = decode(&bytes) {
+                prop_assert!(corral_wire::auth::verify(&changed, &key).is_err());
+            }
+        }
+    }
 }
 
 /// NaN is not equal to itself, so the generated messages leave it out; its bits must still
@@ -60,6 +82,7 @@ fn nan_round_trips_bit_exact() {
             seq: 1,
             sent_at_ns: 2,
             payload: ActionPayload::JointEfforts(vec![nan]),
+            mac: [0; 32],
         });
         let bytes = encode(&message).unwrap();
         let Message::Action(back) = decode(&bytes).unwrap() else {
@@ -69,7 +92,11 @@ fn nan_round_trips_bit_exact() {
             panic!("not efforts");
         };
         assert_eq!(values[0].to_bits(), bits);
-        assert_eq!(bytes[bytes.len() - 8..], bits.to_le_bytes());
+        // The value is the last field before the 32-byte MAC.
+        assert_eq!(
+            bytes[bytes.len() - 40..bytes.len() - 32],
+            bits.to_le_bytes()
+        );
     }
 }
 
@@ -89,6 +116,6 @@ fn message_kinds_are_distinct_and_complete() {
 #[test]
 fn status_request_is_six_bytes() {
     let bytes = encode(&Message::StatusRequest).unwrap();
-    assert_eq!(bytes, [1, 0, 15, 0, 0, 0]);
+    assert_eq!(bytes, [2, 0, 15, 0, 0, 0]);
     assert_eq!(decode(&bytes).unwrap(), Message::StatusRequest);
 }

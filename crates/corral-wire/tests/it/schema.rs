@@ -319,7 +319,7 @@ impl Walker<'_> {
 
 fn walk(schema: &Schema, bytes: &[u8]) -> Result<Value, String> {
     let header = bytes.get(..2).ok_or("no header")?;
-    if header != [1, 0] {
+    if header != corral_wire::PROTOCOL_VERSION.to_le_bytes() {
         return Err(format!("header {header:?}"));
     }
     let mut walker = Walker {

@@ -5,6 +5,7 @@
 //! payloads are covered separately (`roundtrip::nan_round_trips_bit_exact`).
 
 use corral_wire::Message;
+use corral_wire::auth::{CommitReceipt, SessionGrant, SignedGrant, SignedReceipt};
 use corral_wire::coordinator_to_client::{OperatorStatus, PlanRowStatus, Status, WorkerStatus};
 use corral_wire::coordinator_to_worker::{
     CloseSession, OpenSession, OpenSessionReply, SessionLimits,
@@ -16,7 +17,7 @@ use corral_wire::record::{
 use corral_wire::teleop_to_coordinator::{Assignment, Join, JoinReply};
 use corral_wire::teleop_to_worker::{Action, ActionPayload, ControlCommand, SessionControl};
 use corral_wire::worker_to_archiver::{CommitReply, EpisodeRecord};
-use corral_wire::worker_to_coordinator::{EpisodeReport, WorkerHello};
+use corral_wire::worker_to_coordinator::{ArchiverHello, EpisodeReport, WorkerHello};
 use corral_wire::worker_to_teleop::{Observation, SessionEvent, SessionEventKind};
 use proptest::collection::vec;
 use proptest::option;
@@ -255,15 +256,17 @@ pub fn action() -> impl Strategy<Value = Action> {
         any::<u64>(),
         any::<u64>(),
         action_payload(),
+        key32(),
     )
         .prop_map(
-            |(session_id, episode_id, operator_id, seq, sent_at_ns, payload)| Action {
+            |(session_id, episode_id, operator_id, seq, sent_at_ns, payload, mac)| Action {
                 session_id,
                 episode_id,
                 operator_id,
                 seq,
                 sent_at_ns,
                 payload,
+                mac,
             },
         )
 }
@@ -278,13 +281,15 @@ pub fn control_command() -> impl Strategy<Value = ControlCommand> {
 }
 
 pub fn session_control() -> impl Strategy<Value = SessionControl> {
-    (text(), text(), control_command()).prop_map(|(session_id, operator_id, command)| {
-        SessionControl {
+    (text(), text(), control_command(), any::<u64>(), key32()).prop_map(
+        |(session_id, operator_id, command, seq, mac)| SessionControl {
             session_id,
             operator_id,
             command,
-        }
-    })
+            seq,
+            mac,
+        },
+    )
 }
 
 pub fn observation() -> impl Strategy<Value = Observation> {
@@ -363,13 +368,14 @@ pub fn session_event_kind() -> impl Strategy<Value = SessionEventKind> {
 }
 
 pub fn session_event() -> impl Strategy<Value = SessionEvent> {
-    (text(), any::<u64>(), session_event_kind()).prop_map(|(session_id, at_ns, kind)| {
-        SessionEvent {
+    (text(), any::<u64>(), session_event_kind(), key32()).prop_map(
+        |(session_id, at_ns, kind, mac)| SessionEvent {
             session_id,
             at_ns,
             kind,
-        }
-    })
+            mac,
+        },
+    )
 }
 
 pub fn join() -> impl Strategy<Value = Join> {
@@ -386,12 +392,12 @@ pub fn join() -> impl Strategy<Value = Join> {
 pub fn assignment() -> impl Strategy<Value = Assignment> {
     (
         (text(), text(), text(), text(), text(), text()),
-        (real(), any::<u32>(), action_space(), any::<bool>()),
+        (real(), any::<u32>(), action_space(), any::<bool>(), key32()),
     )
         .prop_map(
             |(
                 (session_id, operator_id, worker_id, task_id, embodiment, instruction),
-                (control_rate_hz, max_episodes, action_space, lockstep),
+                (control_rate_hz, max_episodes, action_space, lockstep, capability),
             )| Assignment {
                 session_id,
                 operator_id,
@@ -403,8 +409,123 @@ pub fn assignment() -> impl Strategy<Value = Assignment> {
                 max_episodes,
                 action_space,
                 lockstep,
+                capability,
             },
         )
+}
+
+pub fn key32() -> impl Strategy<Value = [u8; 32]> {
+    any::<[u8; 32]>()
+}
+
+pub fn signature() -> impl Strategy<Value = Vec<u8>> {
+    vec(any::<u8>(), 0..70)
+}
+
+pub fn session_grant() -> impl Strategy<Value = SessionGrant> {
+    (
+        (text(), text(), text(), text(), text(), text()),
+        (
+            any::<u64>(),
+            any::<u32>(),
+            any::<bool>(),
+            real(),
+            session_limits(),
+        ),
+        (
+            key32(),
+            key32(),
+            key32(),
+            key32(),
+            any::<u64>(),
+            any::<u64>(),
+        ),
+    )
+        .prop_map(
+            |(
+                (operator_id, proficiency, session_id, worker_id, task_id, embodiment),
+                (seed_base, max_episodes, lockstep, control_rate_hz, limits),
+                (
+                    env_options_hash,
+                    capability_hash,
+                    event_key_hash,
+                    archiver_key,
+                    issued_at_ns,
+                    expires_at_ns,
+                ),
+            )| SessionGrant {
+                operator_id,
+                proficiency,
+                session_id,
+                worker_id,
+                task_id,
+                embodiment,
+                seed_base,
+                max_episodes,
+                lockstep,
+                control_rate_hz,
+                limits,
+                env_options_hash,
+                capability_hash,
+                event_key_hash,
+                archiver_key,
+                issued_at_ns,
+                expires_at_ns,
+            },
+        )
+}
+
+pub fn signed_grant() -> impl Strategy<Value = SignedGrant> {
+    (session_grant(), key32(), signature()).prop_map(|(grant, signer, signature)| SignedGrant {
+        grant,
+        signer,
+        signature,
+    })
+}
+
+pub fn signed_receipt() -> impl Strategy<Value = SignedReceipt> {
+    (
+        (text(), text(), text(), text(), text()),
+        (
+            episode_outcome(),
+            any::<bool>(),
+            any::<u32>(),
+            any::<bool>(),
+            any::<u64>(),
+        ),
+        key32(),
+        signature(),
+    )
+        .prop_map(
+            |(
+                (episode_id, session_id, operator_id, task_id, embodiment),
+                (outcome, success, length, quarantined, at_ns),
+                signer,
+                signature,
+            )| SignedReceipt {
+                receipt: CommitReceipt {
+                    episode_id,
+                    session_id,
+                    operator_id,
+                    task_id,
+                    embodiment,
+                    outcome,
+                    success,
+                    length,
+                    quarantined,
+                    at_ns,
+                },
+                signer,
+                signature,
+            },
+        )
+}
+
+pub fn archiver_hello() -> impl Strategy<Value = ArchiverHello> {
+    (key32(), text()).prop_map(|(archiver_key, software_version)| ArchiverHello {
+        archiver_key,
+        software_version,
+    })
 }
 
 pub fn join_reply() -> impl Strategy<Value = JoinReply> {
@@ -441,15 +562,28 @@ pub fn session_limits() -> impl Strategy<Value = SessionLimits> {
 }
 
 pub fn open_session() -> impl Strategy<Value = OpenSession> {
-    (assignment(), text(), any::<u64>(), session_limits(), text()).prop_map(
-        |(assignment, proficiency, seed_base, limits, env_options)| OpenSession {
-            assignment,
-            proficiency,
-            seed_base,
-            limits,
-            env_options,
-        },
+    (
+        assignment(),
+        text(),
+        any::<u64>(),
+        session_limits(),
+        text(),
+        signed_grant(),
+        key32(),
     )
+        .prop_map(
+            |(assignment, proficiency, seed_base, limits, env_options, grant, event_key)| {
+                OpenSession {
+                    assignment,
+                    proficiency,
+                    seed_base,
+                    limits,
+                    env_options,
+                    grant,
+                    event_key,
+                }
+            },
+        )
 }
 
 pub fn open_session_reply() -> impl Strategy<Value = OpenSessionReply> {
@@ -463,7 +597,11 @@ pub fn open_session_reply() -> impl Strategy<Value = OpenSessionReply> {
 }
 
 pub fn close_session() -> impl Strategy<Value = CloseSession> {
-    (text(), text()).prop_map(|(session_id, reason)| CloseSession { session_id, reason })
+    (text(), text(), any::<bool>()).prop_map(|(session_id, reason, after_episode)| CloseSession {
+        session_id,
+        reason,
+        after_episode,
+    })
 }
 
 pub fn episode_record() -> impl Strategy<Value = EpisodeRecord> {
@@ -472,15 +610,29 @@ pub fn episode_record() -> impl Strategy<Value = EpisodeRecord> {
 
 pub fn commit_reply() -> impl Strategy<Value = CommitReply> {
     prop_oneof![
-        text().prop_map(|episode_id| CommitReply::Committed { episode_id }),
-        text().prop_map(|episode_id| CommitReply::AlreadyCommitted { episode_id }),
+        (text(), signed_receipt()).prop_map(|(episode_id, receipt)| CommitReply::Committed {
+            episode_id,
+            receipt
+        }),
+        (text(), signed_receipt()).prop_map(|(episode_id, receipt)| {
+            CommitReply::AlreadyCommitted {
+                episode_id,
+                receipt,
+            }
+        }),
         (text(), text())
             .prop_map(|(episode_id, reason)| CommitReply::Failed { episode_id, reason }),
     ]
 }
 
 pub fn episode_report() -> impl Strategy<Value = EpisodeReport> {
-    (episode_meta(), any::<bool>()).prop_map(|(meta, committed)| EpisodeReport { meta, committed })
+    (episode_meta(), any::<bool>(), option::of(signed_receipt())).prop_map(
+        |(meta, committed, receipt)| EpisodeReport {
+            meta,
+            committed,
+            receipt,
+        },
+    )
 }
 
 pub fn operator_status() -> impl Strategy<Value = OperatorStatus> {
@@ -572,11 +724,12 @@ pub fn message() -> impl Strategy<Value = Message> {
         text().prop_map(|reason| Message::Refused { reason }),
         Just(Message::StatusRequest),
         status().prop_map(|s| Message::Status(Box::new(s))),
+        archiver_hello().prop_map(Message::ArchiverHello),
     ]
 }
 
 /// Every `Message` variant name, in tag order (the `u32` after the version header).
-pub const MESSAGE_KINDS: [&str; 17] = [
+pub const MESSAGE_KINDS: [&str; 18] = [
     "Action",
     "Observation",
     "SessionControl",
@@ -594,4 +747,5 @@ pub const MESSAGE_KINDS: [&str; 17] = [
     "Refused",
     "StatusRequest",
     "Status",
+    "ArchiverHello",
 ];

@@ -7,6 +7,7 @@ use std::time::Duration;
 
 use corral_bus::{Bus, BusConfig, Latest, Publisher, Qos, Queue, keys};
 use corral_wire::Message;
+use corral_wire::auth::{self, SessionGrant, SigningKey};
 use corral_wire::coordinator_to_worker::{OpenSession, OpenSessionReply, SessionLimits};
 use corral_wire::record::{ActionKind, ActionSpace, EpisodeOutcome};
 use corral_wire::teleop_to_coordinator::Assignment;
@@ -25,8 +26,29 @@ pub async fn within<F: Future>(secs: u64, what: &str, fut: F) -> F::Output {
     }
 }
 
+/// The stand-in coordinator's key (the worker pins it: [`worker_config`]).
+pub fn coordinator_key() -> SigningKey {
+    SigningKey::from_seed([1; 32])
+}
+
+/// The stand-in archiver's key, named in the grant.
+pub fn archiver_key() -> SigningKey {
+    SigningKey::from_seed([2; 32])
+}
+
+/// The session's capability and event key.
+pub const CAP: [u8; 32] = [3; 32];
+pub const EVENT_KEY: [u8; 32] = [4; 32];
+
+/// Worker `w1` obeying the stand-in coordinator.
+pub fn worker_config(client: &BusConfig) -> corral_worker::WorkerConfig {
+    let mut cfg = corral_worker::WorkerConfig::new("w1", client.clone());
+    cfg.coordinator_trust = corral_worker::CoordinatorTrust::Pinned(coordinator_key().public());
+    cfg
+}
+
 pub fn open_session() -> Message {
-    Message::OpenSession(OpenSession {
+    let mut open = OpenSession {
         assignment: Assignment {
             session_id: SID.into(),
             operator_id: "alice".into(),
@@ -43,6 +65,7 @@ pub fn open_session() -> Message {
                 names: vec!["hinge".into()],
             },
             lockstep: true,
+            capability: CAP,
         },
         proficiency: "better".into(),
         seed_base: 3,
@@ -52,7 +75,31 @@ pub fn open_session() -> Message {
             warn_at_ns: u64::MAX,
         },
         env_options: String::new(),
-    })
+        grant: coordinator_key()
+            .sign_grant(SessionGrant {
+                operator_id: "alice".into(),
+                proficiency: "better".into(),
+                session_id: SID.into(),
+                worker_id: "w1".into(),
+                task_id: "pendulum-swingup".into(),
+                embodiment: "pendulum".into(),
+                seed_base: 3,
+                max_episodes: 5,
+                lockstep: true,
+                control_rate_hz: 20.0,
+                limits: SessionLimits::NONE,
+                env_options_hash: auth::hash(b""),
+                capability_hash: auth::hash(&CAP),
+                event_key_hash: auth::hash(&EVENT_KEY),
+                archiver_key: archiver_key().public(),
+                issued_at_ns: corral_wire::unix_now_ns(),
+                expires_at_ns: corral_wire::unix_now_ns() + 60_000_000_000,
+            })
+            .unwrap(),
+        event_key: EVENT_KEY,
+    };
+    open.limits = open.grant.grant.limits;
+    Message::OpenSession(open)
 }
 
 /// Opens [`open_session`] on worker `w1` as the coordinator would, retrying until the worker
@@ -80,6 +127,7 @@ pub async fn open_on_w1(coordinator: &Bus) {
 }
 
 struct Operator {
+    control_seq: std::sync::atomic::AtomicU64,
     bus: Bus,
     obs: Latest,
     events: Queue,
@@ -88,13 +136,20 @@ struct Operator {
 
 impl Operator {
     async fn control(&self, command: ControlCommand) -> Message {
-        let m = Message::SessionControl(SessionControl {
+        let seq = self
+            .control_seq
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+            + 1;
+        let mut m = Message::SessionControl(SessionControl {
             session_id: SID.into(),
             operator_id: "alice".into(),
             command,
+            seq,
+            mac: [0; 32],
         });
+        let bytes = auth::seal(&mut m, &CAP).unwrap();
         self.bus
-            .query(&keys::session_control("alice", SID), &m, T)
+            .query_bytes(&keys::session_control("alice", SID), bytes, T)
             .await
             .unwrap()
     }
@@ -107,8 +162,11 @@ impl Operator {
             seq,
             sent_at_ns: corral_wire::unix_now_ns(),
             payload: ActionPayload::JointEfforts(vec![torque]),
+            mac: [0; 32],
         });
-        self.actions.put(&m).await.unwrap();
+        let mut m = m;
+        let bytes = auth::seal(&mut m, &CAP).unwrap();
+        self.actions.put_bytes(bytes).await.unwrap();
     }
 
     async fn event(&mut self) -> SessionEventKind {
@@ -175,8 +233,23 @@ async fn fake_archiver(bus: Bus, records: mpsc::Sender<EpisodeRecord>) {
                 let Some(request) = r else { return };
                 let Message::EpisodeRecord(record) = request.message.clone() else { continue };
                 let episode_id = record.meta.episode_id.clone();
+                let m = &record.meta;
+                let receipt = archiver_key()
+                    .sign_receipt(corral_wire::auth::CommitReceipt {
+                        episode_id: m.episode_id.clone(),
+                        session_id: m.session_id.clone(),
+                        operator_id: m.operator_id.clone(),
+                        task_id: m.task_id.clone(),
+                        embodiment: m.embodiment.clone(),
+                        outcome: m.outcome,
+                        success: m.success,
+                        length: m.length,
+                        quarantined: false,
+                        at_ns: 0,
+                    })
+                    .unwrap();
                 records.send(*record).await.unwrap();
-                let reply = Message::CommitReply(CommitReply::Committed { episode_id });
+                let reply = Message::CommitReply(CommitReply::Committed { episode_id, receipt });
                 request.reply(&reply).await.unwrap();
             }
             r = reports.recv() => {
@@ -196,7 +269,7 @@ async fn sequence_numbers_clipping_and_end_episode() {
     let client = BusConfig::client(vec![endpoint]);
     let stop = tokio_util::sync::CancellationToken::new();
     let worker = tokio::spawn(corral_worker::run(
-        corral_worker::WorkerConfig::new("w1", client.clone()),
+        worker_config(&client),
         stop.clone().cancelled_owned(),
     ));
     let (records_tx, mut records) = mpsc::channel(4);
@@ -206,6 +279,7 @@ async fn sequence_numbers_clipping_and_end_episode() {
     open_on_w1(&coordinator).await;
     let bus = Bus::open(&client).await.unwrap();
     let mut op = Operator {
+        control_seq: Default::default(),
         obs: bus
             .subscribe_latest(&keys::session_obs("alice", SID))
             .await

@@ -28,7 +28,7 @@ async fn every_hello_lists_the_sessions_hosted_then() {
     let client = BusConfig::client(vec![endpoint]);
     let stop = tokio_util::sync::CancellationToken::new();
     let worker = tokio::spawn(corral_worker::run(
-        corral_worker::WorkerConfig::new("w1", client.clone()),
+        crate::actions::worker_config(&client),
         stop.clone().cancelled_owned(),
     ));
 

@@ -65,11 +65,15 @@ spec:
         - name: worker
           image: corral:latest
           imagePullPolicy: IfNotPresent
+          # Plain tcp/ across the cluster network: corral refuses it beyond loopback unless
+          # told it is meant (`--insecure` of every role and probe; components/tls turns it off).
           env:
             - name: POD_NAME
               valueFrom:
                 fieldRef:
                   fieldPath: metadata.name
+            - name: CORRAL_INSECURE
+              value: "true"
           args:
             - --config
             - /etc/corral/config/corral.toml
@@ -118,9 +122,6 @@ spec:
               readOnly: true
             - name: spool
               mountPath: /var/lib/corral/spool
-            - name: tls
-              mountPath: /etc/corral/tls
-              readOnly: true
             - name: tmp
               mountPath: /tmp
       volumes:
@@ -130,15 +131,8 @@ spec:
             defaultMode: 0440
             items:
               - { key: corral.toml, path: corral.toml }
-        - name: tls
-          secret:
-            secretName: corral-tls
-            optional: true
-            defaultMode: 0440
-            items:
-              - { key: ca.pem, path: ca.pem }
-              - { key: worker.pem, path: worker.pem }
-              - { key: worker-key.pem, path: worker-key.pem }
+        # No certificates: under TLS each worker presents its own, so components/tls replaces
+        # these workers with one StatefulSet per worker identity (components/tls/workers.yaml).
         - name: tmp
           emptyDir:
             sizeLimit: 64Mi
