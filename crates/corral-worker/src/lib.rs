@@ -140,6 +140,15 @@ pub async fn run(
     if config.capacity == 0 {
         return Err(WorkerError::Config("capacity must be at least 1".into()));
     }
+    if cfg!(feature = "negative-control-no-verification")
+        && std::env::var_os("CORRAL_NEGATIVE_CONTROL").is_none()
+    {
+        return Err(WorkerError::Config(
+            "this worker was built without grant and MAC checks (feature \
+             negative-control-no-verification), for CI's negative control only"
+                .into(),
+        ));
+    }
     // Before joining the bus: a worker that cannot spool says so at once, and what an earlier
     // run left in the spool is queued before any new episode.
     let spool = uploader::open_spool(&config.spool, &config.worker_id).await?;
@@ -358,6 +367,9 @@ impl Trust {
 
     fn problem(&mut self, worker_id: &str, open: &OpenSession) -> Result<(), String> {
         use corral_wire::auth::{hash, hex};
+        if cfg!(feature = "negative-control-no-verification") {
+            return Ok(());
+        }
         let g = &open.grant;
         match self.coordinator {
             Some(k) => g.verify(&k).map_err(|e| format!("grant: {e}"))?,

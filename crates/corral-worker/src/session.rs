@@ -205,7 +205,9 @@ impl Door {
     fn check(&mut self, sid: &str, message: &Message) -> Result<(), String> {
         let why = match message {
             Message::SessionControl(c) => {
-                if auth::verify(message, &self.capability).is_err() {
+                if !cfg!(feature = "negative-control-no-verification")
+                    && auth::verify(message, &self.capability).is_err()
+                {
                     Some("bad MAC: not signed with this session's capability".to_string())
                 } else if !auth::seq_acceptable(self.last_seq, c.seq) {
                     Some(format!(
@@ -585,7 +587,9 @@ fn accept(
         rejections.note(sid, "foreign", received.message.kind());
         return None;
     }
-    if auth::verify(&received.message, capability).is_err() {
+    if !cfg!(feature = "negative-control-no-verification")
+        && auth::verify(&received.message, capability).is_err()
+    {
         rejections.note(
             sid,
             "forged",
