@@ -771,3 +771,135 @@ async fn a_flood_costs_nobody_else_a_step_over_tcp() {
 async fn a_flood_costs_nobody_else_a_step_over_tls() {
     a_flood_costs_nobody_else_a_step(Transport::Tls).await;
 }
+
+/// Over TLS a token is good only with its operator's certificate: bob's link cannot reach
+/// alice's join key at all, and a `Join` for alice sent on bob's own key is refused by the
+/// coordinator. alice, with her own certificate and token, is assigned (the control).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_token_is_good_only_with_its_operators_certificate() {
+    let tmp = tempfile::tempdir().unwrap();
+    let stack = stack(Transport::Tls, tmp.path(), |_| {}).await;
+    let bob = Bus::open(&stack.client_as("bob")).await.unwrap();
+    // Bob's link is up (his own status answers), so what follows is a refusal, not a dead link.
+    let up = within(20, "bob's link", async {
+        loop {
+            if let Ok(m) = bob
+                .query(
+                    &keys::coordinator_status_of("bob"),
+                    &Message::StatusRequest,
+                    T,
+                )
+                .await
+            {
+                return m;
+            }
+        }
+    })
+    .await;
+    assert!(matches!(up, Message::Status(_)), "{up:?}");
+    let on_alices_key = bob
+        .query(
+            &keys::coordinator_join("alice"),
+            &join_message("alice", "alice-token"),
+            Duration::from_secs(2),
+        )
+        .await;
+    assert!(on_alices_key.is_err(), "{on_alices_key:?}");
+    let on_his_key = bob
+        .query(
+            &keys::coordinator_join("bob"),
+            &join_message("alice", "alice-token"),
+            T,
+        )
+        .await
+        .unwrap();
+    assert!(
+        matches!(on_his_key, Message::JoinReply(JoinReply::Refused { .. })),
+        "{on_his_key:?}"
+    );
+    // Nobody got alice's session; she gets it herself.
+    let (alice, a) = join(&stack, "alice", "alice-token").await;
+    assert_eq!(a.operator_id, "alice");
+    alice.close().await;
+    bob.close().await;
+    within(30, "stack stop", stack.stop()).await;
+}
+
+/// Bytes captured from an earlier session (on plain TCP anyone may subscribe to them) replayed
+/// into the operator's next session: refused, because that session has a capability of its own.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bytes_from_an_earlier_session_do_nothing_in_the_next() {
+    let tmp = tempfile::tempdir().unwrap();
+    let stack = stack(Transport::Plain, tmp.path(), |o| {
+        o.plan = vec![("pendulum-swingup".into(), "pendulum".into(), 4, 20.0)];
+    })
+    .await;
+    let (bus, first) = join(&stack, "alice", "alice-token").await;
+    let key = |a: &Assignment| keys::session_control("alice", &a.session_id);
+    let start = sealed::control(&first, 1, ControlCommand::StartEpisode);
+    assert_eq!(
+        bus.query_bytes(&key(&first), start.clone(), T)
+            .await
+            .unwrap(),
+        Message::Ack
+    );
+    let old_action = sealed::action(
+        &first,
+        &format!("{}-e000", first.session_id),
+        1,
+        ActionPayload::JointEfforts(vec![1.0]),
+    );
+    let end = sealed::control(&first, 2, ControlCommand::EndSession);
+    assert_eq!(
+        bus.query_bytes(&key(&first), end, T).await.unwrap(),
+        Message::Ack
+    );
+    // The next session (once the first is closed).
+    let (_, second) = join(&stack, "alice", "alice-token").await;
+    assert_ne!(second.session_id, first.session_id);
+    assert_ne!(second.capability, first.capability);
+    let mut obs = bus
+        .subscribe_latest(&keys::session_obs("alice", &second.session_id))
+        .await
+        .unwrap();
+    // The old StartEpisode, as captured, then re-addressed to the new session (same MAC).
+    let replayed = bus
+        .query_bytes(&key(&second), start, Duration::from_secs(2))
+        .await;
+    assert!(refused(&replayed), "{replayed:?}");
+    stays_at(&mut obs, u32::MAX, 300).await;
+    // The owner starts it; the old action, replayed into it, does not drive.
+    assert_eq!(
+        bus.query_bytes(
+            &key(&second),
+            sealed::control(&second, 1, ControlCommand::StartEpisode),
+            T
+        )
+        .await
+        .unwrap(),
+        Message::Ack
+    );
+    assert_eq!(step(&mut obs, 0).await, None);
+    let actions = bus
+        .publisher(
+            &keys::session_action("alice", &second.session_id),
+            Qos::Teleop,
+        )
+        .await
+        .unwrap();
+    actions.put_bytes(old_action).await.unwrap();
+    stays_at(&mut obs, 0, 600).await;
+    let episode = format!("{}-e000", second.session_id);
+    actions
+        .put_bytes(sealed::action(
+            &second,
+            &episode,
+            1,
+            ActionPayload::JointEfforts(vec![1.0]),
+        ))
+        .await
+        .unwrap();
+    assert_eq!(step(&mut obs, 1).await, Some(1));
+    bus.close().await;
+    within(30, "stack stop", stack.stop()).await;
+}
