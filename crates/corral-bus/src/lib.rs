@@ -184,12 +184,38 @@ impl Bus {
     /// Subscribes keeping only the latest message (a ring of one). Older unread messages are
     /// overwritten: the right behaviour for actions and observations.
     pub async fn subscribe_latest(&self, key: &str) -> Result<Latest, BusError> {
+        self.subscribe_latest_capped(key, u32::MAX).await
+    }
+
+    /// [`Bus::subscribe_latest`], taking at most `per_second` samples in each second: the rest
+    /// are dropped before they are even decoded (counted in [`Latest::dropped`]), so a sender
+    /// flooding the key costs the receiver almost nothing.
+    pub async fn subscribe_latest_capped(
+        &self,
+        key: &str,
+        per_second: u32,
+    ) -> Result<Latest, BusError> {
         let (tx, rx) = watch::channel::<Option<Received>>(None);
         let bad = self.bad_input.clone();
+        let dropped = Arc::new(AtomicU64::new(0));
+        let dropped_in_callback = dropped.clone();
+        let window = Mutex::new((std::time::Instant::now(), 0u32));
         let subscriber = self
             .session
             .declare_subscriber(key.to_string())
             .callback(move |sample| {
+                if per_second != u32::MAX {
+                    let Ok(mut w) = window.lock() else { return };
+                    let now = std::time::Instant::now();
+                    if now.duration_since(w.0) >= Duration::from_secs(1) {
+                        *w = (now, 0);
+                    }
+                    if w.1 >= per_second {
+                        dropped_in_callback.fetch_add(1, Ordering::Relaxed);
+                        return;
+                    }
+                    w.1 += 1;
+                }
                 if let Some(received) = decode_sample(&bad, &sample) {
                     // send_replace never fails, even with no receiver left.
                     tx.send_replace(Some(received));
@@ -199,6 +225,7 @@ impl Bus {
             .map_err(declare_error("subscriber", key))?;
         Ok(Latest {
             rx,
+            dropped,
             _subscriber: subscriber,
         })
     }
@@ -440,10 +467,16 @@ impl Publisher {
 #[derive(Debug)]
 pub struct Latest {
     rx: watch::Receiver<Option<Received>>,
+    dropped: Arc<AtomicU64>,
     _subscriber: zenoh::pubsub::Subscriber<()>,
 }
 
 impl Latest {
+    /// Samples dropped by the cap of [`Bus::subscribe_latest_capped`].
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+
     /// The newest message not yet seen, without waiting.
     pub fn take(&mut self) -> Option<Received> {
         match self.rx.has_changed() {

@@ -124,6 +124,8 @@ pub struct WorkerReport {
     /// `OpenSession` requests refused because their grant did not verify, was for another
     /// worker, had expired, did not match the request, or was replayed.
     pub grants_refused: u64,
+    /// Actions beyond a session's rate cap (10,000 per second), dropped before decoding.
+    pub actions_capped: u64,
 }
 
 /// Runs a worker until `shutdown` resolves.
@@ -296,6 +298,9 @@ pub async fn run(
         .clipped
         .load(std::sync::atomic::Ordering::Relaxed);
     report.grants_refused = trust.refused;
+    report.actions_capped = action_stats
+        .capped
+        .load(std::sync::atomic::Ordering::Relaxed);
     archive_bus.close().await;
     bus.close().await;
     Ok(report)

@@ -24,6 +24,11 @@ use tokio_util::sync::CancellationToken;
 
 use crate::WorkerError;
 
+/// Actions a session takes in one second; the rest are dropped undecoded (a flood costs the
+/// worker little). Far above any control rate, and above a lockstep client's pace at a 0.1 ms
+/// round trip (the fastest measured round trip is about 0.3 ms).
+pub(crate) const MAX_ACTIONS_PER_S: u32 = 10_000;
+
 /// In lockstep, how long without an accepted action before the last observation is sent again
 /// (observations travel with Drop and may, rarely, be lost; the operator would wait forever).
 const LOCKSTEP_RESEND: Duration = Duration::from_millis(300);
@@ -122,6 +127,8 @@ pub(crate) struct ActionStats {
     pub rejected: std::sync::atomic::AtomicU64,
     /// Accepted actions with a value outside the bounds, applied clipped to them.
     pub clipped: std::sync::atomic::AtomicU64,
+    /// Actions beyond a session's [`MAX_ACTIONS_PER_S`], dropped undecoded.
+    pub capped: std::sync::atomic::AtomicU64,
 }
 
 /// What happened to a session's actions that were not applied as sent, counted and logged once
@@ -267,7 +274,7 @@ pub(crate) async fn open(ctx: SessionContext) -> Result<Prepared, WorkerError> {
     let ch = Channels {
         actions: ctx
             .bus
-            .subscribe_latest(&keys::session_action(&op, &sid))
+            .subscribe_latest_capped(&keys::session_action(&op, &sid), MAX_ACTIONS_PER_S)
             .await?,
         control: ctx
             .bus
@@ -445,7 +452,8 @@ pub(crate) async fn run(prepared: Prepared) -> Result<(), WorkerError> {
         },
     )
     .await;
-    tracing::info!(session = %sid, reason = %close_reason, ?rejections, "session closed");
+    let flooded = ch.actions.dropped();
+    tracing::info!(session = %sid, reason = %close_reason, ?rejections, flooded, "session closed");
     // For a while, control requests still get an answer instead of silence.
     let Channels { control, .. } = ch;
     tokio::spawn(answer_closed(control, close_reason));
@@ -454,6 +462,7 @@ pub(crate) async fn run(prepared: Prepared) -> Result<(), WorkerError> {
         .rejected
         .fetch_add(rejections.rejected(), Relaxed);
     ctx.actions.clipped.fetch_add(rejections.clipped, Relaxed);
+    ctx.actions.capped.fetch_add(flooded, Relaxed);
     Ok(())
 }
 
