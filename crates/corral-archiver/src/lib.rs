@@ -286,18 +286,11 @@ pub async fn run(
         };
         let meta = record.meta.clone();
         let receipt = |quarantined: bool| {
-            key.sign_receipt(corral_wire::auth::CommitReceipt {
-                episode_id: meta.episode_id.clone(),
-                session_id: meta.session_id.clone(),
-                operator_id: meta.operator_id.clone(),
-                task_id: meta.task_id.clone(),
-                embodiment: meta.embodiment.clone(),
-                outcome: meta.outcome,
-                success: meta.success,
-                length: meta.length,
+            key.sign_receipt(corral_wire::auth::CommitReceipt::of(
+                &meta,
                 quarantined,
-                at_ns: corral_wire::unix_now_ns(),
-            })
+                corral_wire::unix_now_ns(),
+            ))
         };
         if jobs_tx.send(Job::Commit(record, tx)).is_err() {
             failure = Some(ArchiverError::WriterGone);

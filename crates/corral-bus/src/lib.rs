@@ -264,42 +264,14 @@ impl Bus {
         bytes: Vec<u8>,
         timeout: Duration,
     ) -> Result<Message, BusError> {
-        let replies = self
-            .session
-            .get(key.to_string())
-            .payload(bytes)
-            .congestion_control(CongestionControl::Block)
-            .timeout(timeout)
-            .await
-            .map_err(declare_error("query", key))?;
-        let mut last_bad = None;
-        while let Ok(reply) = replies.recv_async().await {
-            match reply.into_result() {
-                Ok(sample) => match decode(&sample.payload().to_bytes()) {
-                    Ok(message) => return Ok(message),
-                    Err(e) => {
-                        self.bad_input.record(key, &e);
-                        last_bad = Some(e.to_string());
-                    }
-                },
-                Err(err) => {
-                    last_bad = Some(format!(
-                        "error reply: {}",
-                        String::from_utf8_lossy(&err.payload().to_bytes())
-                    ));
-                }
-            }
-        }
-        match last_bad {
-            Some(detail) => Err(BusError::BadReply {
-                key: key.to_string(),
-                detail,
-            }),
-            None => Err(BusError::NoReply {
-                key: key.to_string(),
-                timeout_ms: u64::try_from(timeout.as_millis()).unwrap_or(u64::MAX),
-            }),
-        }
+        self.query_to(
+            key,
+            bytes,
+            timeout,
+            zenoh::query::QueryTarget::default(),
+            |_| Ok(()),
+        )
+        .await
     }
 
     /// Sends a query (already encoded) to every matching queryable (not only the best-matching one) and returns
@@ -312,13 +284,33 @@ impl Bus {
         key: &str,
         payload: Vec<u8>,
         timeout: Duration,
+        accept: impl FnMut(&Message) -> Result<(), String>,
+    ) -> Result<Message, BusError> {
+        self.query_to(
+            key,
+            payload,
+            timeout,
+            zenoh::query::QueryTarget::All,
+            accept,
+        )
+        .await
+    }
+
+    /// The one query loop: sends `payload` to `target` and returns the first decoded reply
+    /// `accept` takes, else the last decoded one, else the last error.
+    async fn query_to(
+        &self,
+        key: &str,
+        payload: Vec<u8>,
+        timeout: Duration,
+        target: zenoh::query::QueryTarget,
         mut accept: impl FnMut(&Message) -> Result<(), String>,
     ) -> Result<Message, BusError> {
         let replies = self
             .session
             .get(key.to_string())
             .payload(payload)
-            .target(zenoh::query::QueryTarget::All)
+            .target(target)
             .congestion_control(CongestionControl::Block)
             .timeout(timeout)
             .await

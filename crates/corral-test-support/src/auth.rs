@@ -104,17 +104,10 @@ pub fn receipt(
     meta: &corral_wire::record::EpisodeMeta,
     quarantined: bool,
 ) -> auth::SignedReceipt {
-    key.sign_receipt(auth::CommitReceipt {
-        episode_id: meta.episode_id.clone(),
-        session_id: meta.session_id.clone(),
-        operator_id: meta.operator_id.clone(),
-        task_id: meta.task_id.clone(),
-        embodiment: meta.embodiment.clone(),
-        outcome: meta.outcome,
-        success: meta.success,
-        length: meta.length,
+    key.sign_receipt(auth::CommitReceipt::of(
+        meta,
         quarantined,
-        at_ns: corral_wire::unix_now_ns(),
-    })
+        corral_wire::unix_now_ns(),
+    ))
     .unwrap()
 }

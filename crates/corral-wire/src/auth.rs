@@ -188,6 +188,24 @@ pub struct CommitReceipt {
     pub at_ns: u64,
 }
 
+impl CommitReceipt {
+    /// The receipt for an episode with these tags, stamped `at_ns`.
+    pub fn of(meta: &crate::record::EpisodeMeta, quarantined: bool, at_ns: u64) -> CommitReceipt {
+        CommitReceipt {
+            episode_id: meta.episode_id.clone(),
+            session_id: meta.session_id.clone(),
+            operator_id: meta.operator_id.clone(),
+            task_id: meta.task_id.clone(),
+            embodiment: meta.embodiment.clone(),
+            outcome: meta.outcome,
+            success: meta.success,
+            length: meta.length,
+            quarantined,
+            at_ns,
+        }
+    }
+}
+
 /// A receipt with the archiver's signature.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SignedReceipt {

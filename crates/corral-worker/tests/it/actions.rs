@@ -233,20 +233,8 @@ async fn fake_archiver(bus: Bus, records: mpsc::Sender<EpisodeRecord>) {
                 let Some(request) = r else { return };
                 let Message::EpisodeRecord(record) = request.message.clone() else { continue };
                 let episode_id = record.meta.episode_id.clone();
-                let m = &record.meta;
                 let receipt = archiver_key()
-                    .sign_receipt(corral_wire::auth::CommitReceipt {
-                        episode_id: m.episode_id.clone(),
-                        session_id: m.session_id.clone(),
-                        operator_id: m.operator_id.clone(),
-                        task_id: m.task_id.clone(),
-                        embodiment: m.embodiment.clone(),
-                        outcome: m.outcome,
-                        success: m.success,
-                        length: m.length,
-                        quarantined: false,
-                        at_ns: 0,
-                    })
+                    .sign_receipt(corral_wire::auth::CommitReceipt::of(&record.meta, false, 0))
                     .unwrap();
                 records.send(*record).await.unwrap();
                 let reply = Message::CommitReply(CommitReply::Committed { episode_id, receipt });
