@@ -1,4 +1,4 @@
-"""The corral wire protocol (version 2) for Python operator clients.
+"""The corral wire protocol (version 3) for Python operator clients.
 
 The contract is docs/protocol.md; this module implements the operator's side of it:
 
@@ -6,15 +6,20 @@ The contract is docs/protocol.md; this module implements the operator's side of 
   capability: the MAC of section 5.3 is their last 32 bytes), `encode_join`;
 - decoders: `decode_observation`, `decode_session_event`, `decode_join_reply`, and
   `decode_message` for any message an operator sends or receives (Action, Observation,
-  SessionControl, SessionEvent, Join, JoinReply, Ack, Refused), plus OpenSession and
-  ArchiverHello for tools that inspect grants;
+  SessionControl, SessionEvent, Join, JoinReply, Ack, Refused), plus OpenSession, WorkerHello
+  and ArchiverHello for tools that inspect grants and keys;
+- signed statements on their own (no version header, no tag; section 4, "Signed statements",
+  and section 5.9): `decode_signed_grant`, `decode_signed_statement`,
+  `decode_signed_worker_keys`, `decode_signed_rotation`, `decode_signed_receipt`, as stored
+  in a dataset's `provenance` tag (docs/dataset-format.md §11);
 - authentication: `mac`, `seal`, `verify` (BLAKE3 keyed MACs), `unseal_capability` (the new
-  capability inside `Reassigned`), `grant_signed_bytes` (what a grant's Ed25519 signature
-  covers).
+  capability inside `Reassigned`), and what each Ed25519 signature covers:
+  `grant_signed_bytes`, `statement_signed_bytes`, `worker_keys_signed_bytes`,
+  `receipt_signed_bytes`, `rotation_signed_bytes`.
 
 The byte layout needs nothing but `struct`. The MACs need BLAKE3, which the standard library
 lacks: the PyPI package `blake3` (`pip install blake3`), imported only when a MAC is made or
-checked. Ed25519 (checking a grant's signature) is left to the caller, e.g. the PyPI package
+checked. Ed25519 (checking a signature) is left to the caller, e.g. the PyPI package
 `cryptography`; an operator never needs it.
 
 Decoded values are plain Python values with the Rust field names:
@@ -44,7 +49,7 @@ Unsupported, for valid messages this module does not decode, e.g. worker ↔ arc
 
 import struct
 
-PROTOCOL_VERSION = 2
+PROTOCOL_VERSION = 3
 MAX_MESSAGE_BYTES = 256 * 1024 * 1024
 #: Version of this client, sent in `Join` by default.
 SOFTWARE_VERSION = "0.1.0"
@@ -69,6 +74,7 @@ MESSAGE_TAGS = {
     "StatusRequest": 15,
     "Status": 16,
     "ArchiverHello": 17,
+    "SignedEpisode": 18,
 }
 MESSAGE_NAMES = {tag: name for name, tag in MESSAGE_TAGS.items()}
 
@@ -95,11 +101,18 @@ KEY_LEN = MAC_LEN = 32
 #: Largest step from the last accepted `seq` to the next (0 before the first), section 5.4.
 MAX_SEQ_JUMP = 1 << 20
 #: Prefix of the bytes a grant's signature covers (section 5.2).
-GRANT_DOMAIN = b"corral/v2 session grant\n"
+GRANT_DOMAIN = b"corral/v3 session grant\n"
 #: Prefix of the bytes a commit receipt's signature covers (section 5.6).
-RECEIPT_DOMAIN = b"corral/v2 commit receipt\n"
+RECEIPT_DOMAIN = b"corral/v3 commit receipt\n"
 #: Prefix of the keyed hash that seals a reassigned session's capability (section 5.5).
-REASSIGN_DOMAIN = b"corral/v2 reassigned capability\n"
+REASSIGN_DOMAIN = b"corral/v3 reassigned capability\n"
+#: Prefixes of the bytes the provenance statements' signatures cover (section 5.9): a worker's
+#: episode statement, the coordinator's list of a worker's keys, a key's hand-over to its
+#: successor, and a site's record of a derived (augmented) episode (dataset-format.md §11).
+STATEMENT_DOMAIN = b"corral/v3 episode statement\n"
+WORKER_KEYS_DOMAIN = b"corral/v3 worker keys\n"
+ROTATION_DOMAIN = b"corral/v3 key rotation\n"
+DERIVATION_DOMAIN = b"corral/v3 derivation\n"
 
 _U16 = struct.Struct("<H")
 _U32 = struct.Struct("<I")
@@ -202,6 +215,21 @@ class _Writer:
     def key(self, value, what):
         self.parts.append(_key(value, what))
 
+    def byte_vec(self, value, what):
+        if not isinstance(value, (bytes, bytearray, memoryview)):
+            raise ValueError(f"{what}: expected bytes, got {type(value).__name__}")
+        value = bytes(value)
+        self.u64(len(value), what)
+        self.parts.append(value)
+
+    def option(self, value, write):
+        """`None` as the byte 0; anything else as the byte 1 followed by `write(value)`."""
+        if value is None:
+            self.parts.append(b"\x00")
+        else:
+            self.parts.append(b"\x01")
+            write(value)
+
     def tag(self, names, name, what):
         if name not in names:
             raise ValueError(f"{what}: {name!r} is not one of {names}")
@@ -290,13 +318,7 @@ def _limits_into(w, limits):
     w.u64(limits["warn_at_ns"], "limits.warn_at_ns")
 
 
-def grant_signed_bytes(grant):
-    """The bytes a grant's Ed25519 signature covers: `GRANT_DOMAIN` followed by the
-    `SessionGrant` (a dict with the fields of docs/protocol.md section 4) in the encoding of
-    section 3, without version header or tag (section 5.2). Check a signature with any Ed25519
-    library, e.g. `cryptography`'s `Ed25519PublicKey.from_public_bytes(signer).verify(
-    signature, grant_signed_bytes(grant))`."""
-    w = _Writer(header=False)
+def _grant_into(w, grant):
     for field in ("operator_id", "proficiency", "session_id", "worker_id", "task_id", "embodiment"):
         w.string(grant[field], field)
     w.u64(grant["seed_base"], "seed_base")
@@ -304,11 +326,100 @@ def grant_signed_bytes(grant):
     w.bool(grant["lockstep"], "lockstep")
     w.f64(grant["control_rate_hz"], "control_rate_hz")
     _limits_into(w, grant["limits"])
-    for field in ("env_options_hash", "capability_hash", "event_key_hash", "archiver_key"):
+    for field in ("env_options_hash", "capability_hash", "event_key_hash", "archiver_key", "worker_key"):
         w.key(grant[field], field)
     w.u64(grant["issued_at_ns"], "issued_at_ns")
     w.u64(grant["expires_at_ns"], "expires_at_ns")
-    return GRANT_DOMAIN + b"".join(w.parts)
+
+
+def _signed_into(w, signed, value_field, write_value):
+    """A `Signed…` struct: the value (under `value_field`: "grant", "receipt" or "value"), the
+    signer's public key, and the signature as a `Vec<u8>`."""
+    write_value(w, signed[value_field])
+    w.key(signed["signer"], "signer")
+    w.byte_vec(signed["signature"], "signature")
+
+
+def _statement_into(w, statement):
+    w.string(statement["episode_id"], "episode_id")
+    w.u32(statement["episode_index"], "episode_index")
+    w.string(statement["worker_id"], "worker_id")
+    w.key(statement["content_hash"], "content_hash")
+    _signed_into(w, statement["grant"], "grant", _grant_into)
+    w.u64(statement["signed_at_ns"], "signed_at_ns")
+
+
+def _worker_keys_into(w, key_list):
+    w.u64(key_list["issued_at_ns"], "issued_at_ns")
+    keys = list(key_list["keys"])
+    w.u64(len(keys), "keys")
+    for key in keys:
+        w.string(key["worker_id"], "keys.worker_id")
+        w.key(key["key"], "keys.key")
+        w.u64(key["valid_from_ns"], "keys.valid_from_ns")
+        w.option(key["valid_until_ns"], lambda v: w.u64(v, "keys.valid_until_ns"))
+        w.string(key["bound_by"], "keys.bound_by")
+
+
+def _receipt_into(w, receipt):
+    for field in ("episode_id", "session_id", "operator_id", "task_id", "embodiment"):
+        w.string(receipt[field], field)
+    w.tag(EPISODE_OUTCOMES, receipt["outcome"], "outcome")
+    w.bool(receipt["success"], "success")
+    w.u32(receipt["length"], "length")
+    w.key(receipt["content_hash"], "content_hash")
+    w.bool(receipt["quarantined"], "quarantined")
+    w.u64(receipt["at_ns"], "at_ns")
+
+
+def _rotation_into(w, rotation):
+    w.key(rotation["old"], "old")
+    w.key(rotation["new"], "new")
+    w.u64(rotation["at_ns"], "at_ns")
+
+
+def _signed_bytes(domain, write_value, value):
+    w = _Writer(header=False)
+    write_value(w, value)
+    return domain + b"".join(w.parts)
+
+
+def grant_signed_bytes(grant):
+    """The bytes a grant's Ed25519 signature covers: `GRANT_DOMAIN` followed by the
+    `SessionGrant` (a dict with the fields of docs/protocol.md section 4) in the encoding of
+    section 3, without version header or tag (section 5.2). Check a signature with any Ed25519
+    library, e.g. `cryptography`'s `Ed25519PublicKey.from_public_bytes(signer).verify(
+    signature, grant_signed_bytes(grant))`."""
+    return _signed_bytes(GRANT_DOMAIN, _grant_into, grant)
+
+
+def statement_signed_bytes(statement):
+    """The bytes a worker's episode statement signature covers: `STATEMENT_DOMAIN` followed by
+    the `EpisodeStatement` (a dict: "episode_id", "episode_index", "worker_id",
+    "content_hash", "grant" (a SignedGrant dict: "grant", "signer", "signature") and
+    "signed_at_ns"), section 5.9. The signer is the grant's `worker_key`."""
+    return _signed_bytes(STATEMENT_DOMAIN, _statement_into, statement)
+
+
+def worker_keys_signed_bytes(key_list):
+    """The bytes the coordinator's signature over a worker's keys covers: `WORKER_KEYS_DOMAIN`
+    followed by the `WorkerKeyList` (a dict: "issued_at_ns" and "keys", a list of dicts with
+    "worker_id", "key", "valid_from_ns", "valid_until_ns" (None: current) and "bound_by"),
+    section 5.9."""
+    return _signed_bytes(WORKER_KEYS_DOMAIN, _worker_keys_into, key_list)
+
+
+def receipt_signed_bytes(receipt):
+    """The bytes an archiver's commit receipt signature covers: `RECEIPT_DOMAIN` followed by
+    the `CommitReceipt` (a dict with its fields; "outcome" is the variant name, e.g.
+    "Success"), section 5.6."""
+    return _signed_bytes(RECEIPT_DOMAIN, _receipt_into, receipt)
+
+
+def rotation_signed_bytes(rotation):
+    """The bytes a key rotation's signature covers (by the retired key, `rotation["old"]`):
+    `ROTATION_DOMAIN` followed by the `KeyRotation` ("old", "new", "at_ns"), section 5.9."""
+    return _signed_bytes(ROTATION_DOMAIN, _rotation_into, rotation)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -450,10 +561,15 @@ class _Reader:
 
     def string_vec(self):
         # Each string is at least 8 bytes: refuse a forged count before looping over it.
+        return self.vec(self.string, 8, "strings")
+
+    def vec(self, read, min_size, what):
+        """A `Vec` of items read by `read`, each at least `min_size` bytes: a count that cannot
+        fit in what remains is refused before looping over it."""
         n = self.u64()
-        if n > (len(self.data) - self.at) // 8:
-            raise WireError("Truncated", f"{n} strings cannot fit in what remains")
-        return [self.string() for _ in range(n)]
+        if n > (len(self.data) - self.at) // min_size:
+            raise WireError("Truncated", f"{n} {what} cannot fit in what remains")
+        return [read() for _ in range(n)]
 
     def variant(self, names, what):
         tag = self.u32()
@@ -621,11 +737,70 @@ def _session_grant(r):
     grant["lockstep"] = r.bool()
     grant["control_rate_hz"] = r.f64()
     grant["limits"] = _limits(r)
-    for field in ("env_options_hash", "capability_hash", "event_key_hash", "archiver_key"):
+    for field in ("env_options_hash", "capability_hash", "event_key_hash", "archiver_key", "worker_key"):
         grant[field] = r.key()
     grant["issued_at_ns"] = r.u64()
     grant["expires_at_ns"] = r.u64()
     return grant
+
+
+def _signed(r, value_field, read_value):
+    """A `Signed…` struct: the value, the signer's public key, the signature (`Vec<u8>`)."""
+    return {value_field: read_value(r), "signer": r.key(), "signature": r.byte_vec()}
+
+
+def _signed_grant(r):
+    return _signed(r, "grant", _session_grant)
+
+
+def _episode_statement(r):
+    return {
+        "episode_id": r.string(),
+        "episode_index": r.u32(),
+        "worker_id": r.string(),
+        "content_hash": r.key(),
+        "grant": _signed_grant(r),
+        "signed_at_ns": r.u64(),
+    }
+
+
+def _worker_key(r):
+    return {
+        "worker_id": r.string(),
+        "key": r.key(),
+        "valid_from_ns": r.u64(),
+        "valid_until_ns": r.option(r.u64),
+        "bound_by": r.string(),
+    }
+
+
+def _worker_key_list(r):
+    # A WorkerKey is at least 57 bytes (empty strings, no valid_until_ns).
+    return {"issued_at_ns": r.u64(), "keys": r.vec(lambda: _worker_key(r), 57, "worker keys")}
+
+
+def _key_rotation(r):
+    return {"old": r.key(), "new": r.key(), "at_ns": r.u64()}
+
+
+def _signed_rotation(r):
+    return _signed(r, "value", _key_rotation)
+
+
+def _signed_rotations(r):
+    # A SignedRotation is at least 112 bytes (72 of rotation, the signer, an empty signature).
+    return r.vec(lambda: _signed_rotation(r), 112, "rotations")
+
+
+def _commit_receipt(r):
+    receipt = {field: r.string() for field in ("episode_id", "session_id", "operator_id", "task_id", "embodiment")}
+    receipt["outcome"] = r.variant(EPISODE_OUTCOMES, "EpisodeOutcome")
+    receipt["success"] = r.bool()
+    receipt["length"] = r.u32()
+    receipt["content_hash"] = r.key()
+    receipt["quarantined"] = r.bool()
+    receipt["at_ns"] = r.u64()
+    return receipt
 
 
 def _open_session(r):
@@ -635,8 +810,22 @@ def _open_session(r):
         "seed_base": r.u64(),
         "limits": _limits(r),
         "env_options": r.string(),
-        "grant": {"grant": _session_grant(r), "signer": r.key(), "signature": r.byte_vec()},
+        "grant": _signed_grant(r),
         "event_key": r.key(),
+        "worker_keys": _signed(r, "value", _worker_key_list),
+        "coordinator_rotations": _signed_rotations(r),
+    }
+
+
+def _worker_hello(r):
+    return {
+        "worker_id": r.string(),
+        "capacity": r.u32(),
+        "embodiments": r.string_vec(),
+        "active_sessions": r.string_vec(),
+        "software_version": r.string(),
+        "worker_key": r.key(),
+        "key_rotation": r.option(lambda: _signed_rotation(r)),
     }
 
 
@@ -660,6 +849,7 @@ _BODIES = {
     "SessionEvent": _session_event,
     "Join": _join,
     "JoinReply": _join_reply,
+    "WorkerHello": _worker_hello,
     "OpenSession": _open_session,
     "ArchiverHello": _archiver_hello,
     "Ack": lambda r: None,
@@ -718,3 +908,47 @@ def decode_join_reply(data):
     """The reply to `encode_join`: `{"type": "Assigned", "value": assignment}`,
     `{"type": "Refused", "reason": ...}` or `{"type": "NoWork", "reason": ..., "retry": ...}`."""
     return _expect(data, "JoinReply")
+
+
+# ---------------------------------------------------------------------------------------------
+# Signed statements on their own: the bytes of a `Signed…` struct without version header or
+# tag, as a dataset's `provenance` tag stores them in hex (docs/dataset-format.md §11.1). Each
+# decodes to {value_field: value, "signer": 32 bytes, "signature": bytes}; check the signature
+# over the matching `*_signed_bytes(decoded[value_field])`.
+
+
+def _decode_bare(data, read, what):
+    r = _Reader(memoryview(data), 0)
+    value = read(r)
+    if r.at != len(r.data):
+        raise WireError("TrailingBytes", f"{len(r.data) - r.at} bytes after a {what} of {r.at}")
+    return value
+
+
+def decode_signed_grant(data):
+    """A `SignedGrant`: {"grant": SessionGrant dict, "signer", "signature"}."""
+    return _decode_bare(data, _signed_grant, "SignedGrant")
+
+
+def decode_signed_statement(data):
+    """A `SignedStatement`: {"value": EpisodeStatement dict, "signer" (the worker key),
+    "signature"}. The statement's "grant" is a SignedGrant dict."""
+    return _decode_bare(data, lambda r: _signed(r, "value", _episode_statement), "SignedStatement")
+
+
+def decode_signed_worker_keys(data):
+    """A `SignedWorkerKeys`: {"value": {"issued_at_ns", "keys": [WorkerKey dict, ...]},
+    "signer" (the coordinator key), "signature"}."""
+    return _decode_bare(data, lambda r: _signed(r, "value", _worker_key_list), "SignedWorkerKeys")
+
+
+def decode_signed_rotation(data):
+    """A `SignedRotation`: {"value": {"old", "new", "at_ns"}, "signer" (the retired key),
+    "signature"}."""
+    return _decode_bare(data, _signed_rotation, "SignedRotation")
+
+
+def decode_signed_receipt(data):
+    """A `SignedReceipt`: {"receipt": CommitReceipt dict, "signer" (the archiver key),
+    "signature"}."""
+    return _decode_bare(data, lambda r: _signed(r, "receipt", _commit_receipt), "SignedReceipt")

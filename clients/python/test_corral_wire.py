@@ -3,8 +3,11 @@
 The same vectors are checked against the Rust codec by `cargo test -p corral-wire`
 (`doc_test_vectors_match_the_codec` in crates/corral-wire/src/codec.rs), so passing both means
 Python and Rust agree byte for byte. The cryptography of the vectors is checked here with
-software nobody on the project wrote: the MACs with the PyPI package `blake3`, the grant's
-Ed25519 signature and keys with the PyPI package `cryptography`, never with corral's own code.
+software nobody on the project wrote: the MACs with the PyPI package `blake3`, the Ed25519
+keys and signatures (grant, worker keys, episode statement, receipt, key rotation) with the
+PyPI package `cryptography`, never with corral's own code. The `*-signed-bytes` vectors are
+rebuilt from the values the document states in prose, with the signatures they embed made here
+from the documented seeds (Ed25519 is deterministic, so they must equal the document's).
 
 Needs `pip install blake3 cryptography`. Run with `python3 clients/python/test_corral_wire.py`
 or `python3 -m pytest clients/python`.
@@ -36,6 +39,10 @@ EVENT_KEY = bytes(range(0x20, 0x40))
 REASSIGNED_CAPABILITY = b"\xaa" * 32
 COORDINATOR_SEED = b"\x01" * 32
 ARCHIVER_SEED = b"\x02" * 32
+WORKER_SEED = b"\x03" * 32  # the worker key of w1
+SUCCESSOR_SEED = b"\x04" * 32  # the coordinator key's successor, in rotation-*
+#: The content hash the provenance vectors take for episode s1-e000.
+CONTENT_HASH = b"\x5a" * 32
 
 
 def doc_vectors():
@@ -64,6 +71,11 @@ def public_key(seed):
     """The Ed25519 public key of a 32-byte seed, by `cryptography`."""
     key = Ed25519PrivateKey.from_private_bytes(seed).public_key()
     return key.public_bytes(Encoding.Raw, PublicFormat.Raw)
+
+
+def sign(seed, data):
+    """The Ed25519 signature of `data` by the key of `seed`, by `cryptography`."""
+    return Ed25519PrivateKey.from_private_bytes(seed).sign(data)
 
 
 def b3(data, key=None):
@@ -164,19 +176,100 @@ GRANT = {
     "capability_hash": b3(CAPABILITY),
     "event_key_hash": b3(EVENT_KEY),
     "archiver_key": public_key(ARCHIVER_SEED),
+    "worker_key": public_key(WORKER_SEED),
     "issued_at_ns": 1_700_000_000_000_000_000,
     "expires_at_ns": 1_700_000_060_000_000_000,
 }
 
-# The signature is the document's: it is checked on its own in test_grant_signature_*.
+# The signed statements of section 7, "Grants" and "Provenance", with the values of the prose.
+# Every signature is made here by `cryptography` from the documented seed, over bytes built by
+# corral_wire; test_signed_bytes_* and test_signatures_* check both against the document.
+SIGNED_GRANT = {
+    "grant": GRANT,
+    "signer": public_key(COORDINATOR_SEED),
+    "signature": sign(COORDINATOR_SEED, cw.grant_signed_bytes(GRANT)),
+}
+
+WORKER_KEY_LIST = {
+    "issued_at_ns": 1_700_000_000_000_000_000,
+    "keys": [
+        {
+            "worker_id": "w1",
+            "key": public_key(WORKER_SEED),
+            "valid_from_ns": 1_690_000_000_000_000_000,
+            "valid_until_ns": None,
+            "bound_by": "first-use",
+        }
+    ],
+}
+
+SIGNED_WORKER_KEYS = {
+    "value": WORKER_KEY_LIST,
+    "signer": public_key(COORDINATOR_SEED),
+    "signature": sign(COORDINATOR_SEED, cw.worker_keys_signed_bytes(WORKER_KEY_LIST)),
+}
+
+STATEMENT = {
+    "episode_id": "s1-e000",
+    "episode_index": 0,
+    "worker_id": "w1",
+    "content_hash": CONTENT_HASH,
+    "grant": SIGNED_GRANT,
+    "signed_at_ns": 1_700_000_100_000_000_000,
+}
+
+RECEIPT = {
+    "episode_id": "s1-e000",
+    "session_id": "s1",
+    "operator_id": "alice",
+    "task_id": "pendulum-swingup",
+    "embodiment": "pendulum",
+    "outcome": "Success",
+    "success": True,
+    "length": 120,
+    "content_hash": CONTENT_HASH,
+    "quarantined": False,
+    "at_ns": 1_700_000_100_500_000_000,
+}
+
+ROTATION = {
+    "old": public_key(COORDINATOR_SEED),
+    "new": public_key(SUCCESSOR_SEED),
+    "at_ns": 1_710_000_000_000_000_000,
+}
+
 OPEN_SESSION = {
     "assignment": PENDULUM,
     "proficiency": "better",
     "seed_base": 1000,
     "limits": LIMITS,
     "env_options": "",
-    "grant": {"grant": GRANT, "signer": public_key(COORDINATOR_SEED), "signature": VECTORS["grant-signature"]},
+    "grant": SIGNED_GRANT,
     "event_key": EVENT_KEY,
+    "worker_keys": SIGNED_WORKER_KEYS,
+    "coordinator_rotations": [],
+}
+
+# Signed-bytes vector -> (its builder, the value of the prose, its signature vector, the seed
+# of the key that signs it).
+SIGNED = {
+    "grant-signed-bytes": (cw.grant_signed_bytes, GRANT, "grant-signature", COORDINATOR_SEED),
+    "worker-keys-signed-bytes": (
+        cw.worker_keys_signed_bytes,
+        WORKER_KEY_LIST,
+        "worker-keys-signature",
+        COORDINATOR_SEED,
+    ),
+    "statement-signed-bytes": (cw.statement_signed_bytes, STATEMENT, "statement-signature", WORKER_SEED),
+    "receipt-signed-bytes": (cw.receipt_signed_bytes, RECEIPT, "receipt-signature", ARCHIVER_SEED),
+    "rotation-signed-bytes": (cw.rotation_signed_bytes, ROTATION, "rotation-signature", COORDINATOR_SEED),
+}
+
+# Public-key vector -> the seed of its key.
+PUBLIC_KEYS = {
+    "coordinator-public-key": COORDINATOR_SEED,
+    "archiver-public-key": ARCHIVER_SEED,
+    "worker-public-key": WORKER_SEED,
 }
 
 
@@ -286,8 +379,9 @@ DECODED = {
     "refused": ("Refused", {"reason": "no episode running"}),
 }
 
-# Vectors that are bytes of their own, not framed messages; each is checked by its own test.
-BYTES = {"grant-signed-bytes", "grant-signature", "coordinator-public-key"}
+# Vectors that are bytes of their own, not framed messages: the signed bytes and their
+# signatures (test_signed_bytes_*, test_signatures_*) and the public keys (test_public_keys_*).
+BYTES = set(SIGNED) | {signature for _, _, signature, _ in SIGNED.values()} | set(PUBLIC_KEYS)
 
 
 def test_every_vector_of_the_document_is_checked():
@@ -344,17 +438,94 @@ def test_reassigned_capability_unseals_to_the_new_one():
     assert cw.unseal_capability(CAPABILITY, "s4", sealed) != REASSIGNED_CAPABILITY
 
 
-def test_coordinator_public_key_is_ed25519_of_seed_01():
-    assert VECTORS["coordinator-public-key"] == public_key(COORDINATOR_SEED)
+def test_public_keys_are_ed25519_of_their_seeds():
+    for name, seed in PUBLIC_KEYS.items():
+        assert VECTORS[name] == public_key(seed), name
+    # Four different keys: a vector copied from another key's would not pass above.
+    assert len({public_key(seed) for seed in (COORDINATOR_SEED, ARCHIVER_SEED, WORKER_SEED, SUCCESSOR_SEED)}) == 4
 
 
-def test_grant_signed_bytes_are_the_domain_and_the_grant():
-    signed = VECTORS["grant-signed-bytes"]
-    assert signed.startswith(b"corral/v2 session grant\n")
-    assert cw.grant_signed_bytes(GRANT) == signed
+def test_signed_bytes_are_the_domain_and_the_value_of_the_prose():
+    domains = {
+        "grant-signed-bytes": b"corral/v3 session grant\n",
+        "worker-keys-signed-bytes": b"corral/v3 worker keys\n",
+        "statement-signed-bytes": b"corral/v3 episode statement\n",
+        "receipt-signed-bytes": b"corral/v3 commit receipt\n",
+        "rotation-signed-bytes": b"corral/v3 key rotation\n",
+    }
+    assert set(domains) == set(SIGNED)
+    # The lengths section 5 states for the domain strings.
+    assert [len(cw.GRANT_DOMAIN), len(cw.RECEIPT_DOMAIN), len(cw.REASSIGN_DOMAIN)] == [24, 25, 32]
+    assert [len(cw.STATEMENT_DOMAIN), len(cw.WORKER_KEYS_DOMAIN), len(cw.ROTATION_DOMAIN)] == [28, 22, 23]
+    assert cw.DERIVATION_DOMAIN == b"corral/v3 derivation\n" and len(cw.DERIVATION_DOMAIN) == 21
+    for name, (build, value, _, _) in SIGNED.items():
+        signed = VECTORS[name]
+        assert signed.startswith(domains[name]), name
+        got = build(value)
+        assert got == signed, f"{name}:\n got  {got.hex(' ')}\n want {signed.hex(' ')}"
+
+
+def test_signed_bytes_spot_checks():
+    # A few fields read straight out of the vectors, apart from any builder.
+    grant = VECTORS["grant-signed-bytes"][len(cw.GRANT_DOMAIN) :]
+    # archiver_key, worker_key, issued_at_ns and expires_at_ns end the grant.
+    assert grant[-80:-48] == public_key(ARCHIVER_SEED)
+    assert grant[-48:-16] == public_key(WORKER_SEED)
+    assert grant[-16:] == (1_700_000_000_000_000_000).to_bytes(8, "little") + (1_700_000_060_000_000_000).to_bytes(8, "little")
+    rotation = VECTORS["rotation-signed-bytes"][len(cw.ROTATION_DOMAIN) :]
+    assert rotation == public_key(COORDINATOR_SEED) + public_key(SUCCESSOR_SEED) + (1_710_000_000_000_000_000).to_bytes(8, "little")
+    receipt = VECTORS["receipt-signed-bytes"]
+    # ... length 120, content_hash, quarantined false, at_ns.
+    assert receipt[-45:] == (120).to_bytes(4, "little") + CONTENT_HASH + b"\x00" + (1_700_000_100_500_000_000).to_bytes(8, "little")
+    # The statement holds the whole SignedGrant (grant, signer, 64-byte signature), then
+    # signed_at_ns.
+    statement = VECTORS["statement-signed-bytes"]
+    signed_grant = grant + VECTORS["coordinator-public-key"] + (64).to_bytes(8, "little") + VECTORS["grant-signature"]
+    assert statement.endswith(signed_grant + (1_700_000_100_000_000_000).to_bytes(8, "little"))
+    assert statement.count(CONTENT_HASH) == 1
+
+
+def _rejects(key, signature, data):
+    try:
+        key.verify(signature, data)
+    except InvalidSignature:
+        return True
+    return False
+
+
+def test_signatures_verify_with_cryptography():
+    for name, (_, _, signature_name, seed) in SIGNED.items():
+        signed = VECTORS[name]
+        signature = VECTORS[signature_name]
+        assert len(signature) == 64, signature_name
+        key = Ed25519PublicKey.from_public_bytes(public_key(seed))
+        key.verify(signature, signed)  # raises InvalidSignature if not
+        # Ed25519 is deterministic: the key of the seed makes exactly this signature.
+        assert sign(seed, signed) == signature, signature_name
+        domain_len = signed.index(b"\n") + 1
+        for bad_data, bad_signature in (
+            (signed[:-1] + bytes([signed[-1] ^ 1]), signature),
+            (signed, signature[:-1] + bytes([signature[-1] ^ 1])),
+            (signed, bytes([signature[0] ^ 1]) + signature[1:]),
+            (signed[domain_len:], signature),  # without the domain
+        ):
+            assert _rejects(key, bad_signature, bad_data), signature_name
+        # Under any other of the vectors' keys it does not verify.
+        for other in (COORDINATOR_SEED, ARCHIVER_SEED, WORKER_SEED, SUCCESSOR_SEED):
+            if other != seed:
+                assert _rejects(Ed25519PublicKey.from_public_bytes(public_key(other)), signature, signed), (signature_name, other)
+    # Each domain separates: a signature over one statement is no signature over the same
+    # value under another statement's domain.
+    grant = VECTORS["grant-signed-bytes"]
+    coordinator = Ed25519PublicKey.from_public_bytes(public_key(COORDINATOR_SEED))
+    assert _rejects(coordinator, VECTORS["grant-signature"], cw.WORKER_KEYS_DOMAIN + grant[len(cw.GRANT_DOMAIN) :])
+
+
+def test_grant_signed_bytes_sit_inside_open_session():
     # The same grant bytes sit inside open-session, after the assignment and the fields before
-    # the grant, and before signer and signature.
-    grant_bytes = signed[len(cw.GRANT_DOMAIN) :]
+    # the grant, and before signer and signature; then come the event key, the SignedWorkerKeys
+    # and the (empty) coordinator rotations.
+    grant_bytes = VECTORS["grant-signed-bytes"][len(cw.GRANT_DOMAIN) :]
     open_session = VECTORS["open-session"]
     at = open_session.find(grant_bytes)
     assert at > 0 and open_session.count(grant_bytes) == 1
@@ -362,33 +533,95 @@ def test_grant_signed_bytes_are_the_domain_and_the_grant():
     assert tail[:32] == public_key(COORDINATOR_SEED)
     assert tail[32:40] == (64).to_bytes(8, "little")
     assert tail[40:104] == VECTORS["grant-signature"]
-    assert tail[104:] == EVENT_KEY
+    assert tail[104:136] == EVENT_KEY
+    worker_keys = VECTORS["worker-keys-signed-bytes"][len(cw.WORKER_KEYS_DOMAIN) :]
+    signed_worker_keys = worker_keys + public_key(COORDINATOR_SEED) + (64).to_bytes(8, "little") + VECTORS["worker-keys-signature"]
+    assert tail[136:] == signed_worker_keys + (0).to_bytes(8, "little")
 
 
-def test_grant_signature_verifies_with_cryptography():
-    signed = VECTORS["grant-signed-bytes"]
-    signature = VECTORS["grant-signature"]
-    assert len(signature) == 64
-    key = Ed25519PublicKey.from_public_bytes(VECTORS["coordinator-public-key"])
-    key.verify(signature, signed)  # raises InvalidSignature if not
-    # Ed25519 is deterministic: the key of seed 32 × 01 makes exactly this signature.
-    assert Ed25519PrivateKey.from_private_bytes(COORDINATOR_SEED).sign(signed) == signature
-    for bad_data, bad_signature in (
-        (signed[:-1] + bytes([signed[-1] ^ 1]), signature),
-        (signed, signature[:-1] + bytes([signature[-1] ^ 1])),
-        (signed[len(cw.GRANT_DOMAIN) :], signature),  # without the domain
-    ):
+def _signed_vector(name):
+    """The `Signed…` struct of vector `name` as it travels (and as a dataset stores it): the
+    value (the signed bytes without their domain), the signer's key, the signature as Vec<u8>."""
+    build, _, signature_name, seed = SIGNED[name]
+    signed = VECTORS[name]
+    domain_len = signed.index(b"\n") + 1
+    return signed[domain_len:] + public_key(seed) + (64).to_bytes(8, "little") + VECTORS[signature_name]
+
+
+def test_signed_statement_decoders():
+    cases = (
+        (cw.decode_signed_grant, "grant-signed-bytes", "grant", GRANT),
+        (cw.decode_signed_worker_keys, "worker-keys-signed-bytes", "value", WORKER_KEY_LIST),
+        (cw.decode_signed_statement, "statement-signed-bytes", "value", STATEMENT),
+        (cw.decode_signed_receipt, "receipt-signed-bytes", "receipt", RECEIPT),
+        (cw.decode_signed_rotation, "rotation-signed-bytes", "value", ROTATION),
+    )
+    for decode, name, field, value in cases:
+        build, _, signature_name, seed = SIGNED[name]
+        data = _signed_vector(name)
+        decoded = decode(data)
+        assert decoded == {field: value, "signer": public_key(seed), "signature": VECTORS[signature_name]}, name
+        # What a verifier does with it: rebuild the signed bytes from the decoded value.
+        assert build(decoded[field]) == VECTORS[name], name
+        for cut in range(len(data)):
+            try:
+                decode(data[:cut])
+            except cw.WireError as e:
+                assert e.kind == "Truncated", (name, cut, e.kind)
+            else:
+                raise AssertionError(f"{name}: a prefix of {cut} bytes decoded")
         try:
-            key.verify(bad_signature, bad_data)
-        except InvalidSignature:
-            continue
-        raise AssertionError("a changed grant or signature verified")
+            decode(data + b"\x00")
+        except cw.WireError as e:
+            assert e.kind == "TrailingBytes", name
+        else:
+            raise AssertionError(f"{name}: trailing bytes accepted")
+    # WorkerKey.valid_until_ns: an Option tag of 2 is malformed.
+    data = bytearray(_signed_vector("worker-keys-signed-bytes"))
+    at = 8 + 8 + 8 + 2 + 32 + 8  # issued_at_ns, count, "w1", key, valid_from_ns
+    assert data[at] == 0
+    data[at] = 2
     try:
-        Ed25519PublicKey.from_public_bytes(public_key(ARCHIVER_SEED)).verify(signature, signed)
-    except InvalidSignature:
-        pass
+        cw.decode_signed_worker_keys(bytes(data))
+    except cw.WireError as e:
+        assert e.kind == "Malformed"
     else:
-        raise AssertionError("the grant verified under the archiver's key")
+        raise AssertionError("an option tag of 2 decoded")
+
+
+def _worker_hello_frame(rotation):
+    """A WorkerHello built here by hand from the encoding rules (section 3), with or without
+    a key_rotation (the bytes of the rotation-* vectors)."""
+    def string(text):
+        return len(text.encode()).to_bytes(8, "little") + text.encode()
+
+    frame = (3).to_bytes(2, "little") + (6).to_bytes(4, "little")
+    frame += string("w1") + (4).to_bytes(4, "little")
+    frame += (1).to_bytes(8, "little") + string("pendulum")  # embodiments
+    frame += (0).to_bytes(8, "little")  # active_sessions
+    frame += string("0.1.0") + public_key(WORKER_SEED)
+    return frame + (b"\x01" + _signed_vector("rotation-signed-bytes") if rotation else b"\x00")
+
+
+def test_worker_hello_decodes_with_its_key_and_rotation():
+    hello = {
+        "worker_id": "w1",
+        "capacity": 4,
+        "embodiments": ["pendulum"],
+        "active_sessions": [],
+        "software_version": "0.1.0",
+        "worker_key": public_key(WORKER_SEED),
+        "key_rotation": None,
+    }
+    assert cw.decode_message(_worker_hello_frame(False)) == ("WorkerHello", hello)
+    rotated = {
+        **hello,
+        "key_rotation": {"value": ROTATION, "signer": public_key(COORDINATOR_SEED), "signature": VECTORS["rotation-signature"]},
+    }
+    assert cw.decode_message(_worker_hello_frame(True)) == ("WorkerHello", rotated)
+    frame = _worker_hello_frame(True)
+    for cut in range(len(frame)):
+        assert _kind_of(frame[:cut]) == ("MissingHeader" if cut < 2 else "Truncated"), cut
 
 
 def test_typed_decoders():
@@ -432,14 +665,19 @@ def test_every_strict_prefix_is_truncated():
 
 def test_rejections():
     ack = VECTORS["ack"]
-    assert ack[:2] == b"\x02\x00"
+    assert ack[:2] == b"\x03\x00"
+    assert _kind_of(ack) is None
     assert _kind_of(ack + b"\x00") == "TrailingBytes"
-    # A version 1 peer's frame, and a future version's.
+    # Older peers' frames (versions 1 and 2), and a future version's.
     assert _kind_of(b"\x01\x00" + ack[2:]) == "UnknownVersion"
-    assert _kind_of(b"\x03\x00" + ack[2:]) == "UnknownVersion"
-    assert _kind_of(b"\x02\x00" + (18).to_bytes(4, "little")) == "Malformed"
-    assert _kind_of(b"\x02\x00" + (6).to_bytes(4, "little")) == "Unsupported"
-    assert _kind_of(b"\x02\x00" + (16).to_bytes(4, "little")) == "Unsupported"  # Status
+    assert _kind_of(b"\x02\x00" + ack[2:]) == "UnknownVersion"
+    assert _kind_of(b"\x04\x00" + ack[2:]) == "UnknownVersion"
+    # SignedEpisode (18) is the last variant.
+    assert _kind_of(b"\x03\x00" + (19).to_bytes(4, "little")) == "Malformed"
+    assert _kind_of(b"\x03\x00" + (18).to_bytes(4, "little")) == "Unsupported"
+    assert _kind_of(b"\x03\x00" + (10).to_bytes(4, "little")) == "Unsupported"  # EpisodeRecord
+    assert _kind_of(b"\x03\x00" + (16).to_bytes(4, "little")) == "Unsupported"  # Status
+    assert _kind_of(b"\x03\x00" + (6).to_bytes(4, "little")) == "Truncated"  # WorkerHello
     # SessionEventKind tag 6 does not exist (5, Limits, is the last).
     event = bytearray(VECTORS["session-event-limits"][:28])
     event[24:28] = (6).to_bytes(4, "little")
@@ -449,10 +687,10 @@ def test_rejections():
     no_work[-1] = 2
     assert _kind_of(bytes(no_work)) == "Malformed"
     # Refused { reason } with invalid UTF-8.
-    bad = b"\x02\x00" + (14).to_bytes(4, "little") + (2).to_bytes(8, "little") + b"\xff\xfe"
+    bad = b"\x03\x00" + (14).to_bytes(4, "little") + (2).to_bytes(8, "little") + b"\xff\xfe"
     assert _kind_of(bad) == "Malformed"
     # A forged length prefix is truncation, without allocating what it claims.
-    forged = b"\x02\x00" + (14).to_bytes(4, "little") + (1 << 60).to_bytes(8, "little") + b"short"
+    forged = b"\x03\x00" + (14).to_bytes(4, "little") + (1 << 60).to_bytes(8, "little") + b"short"
     assert _kind_of(forged) == "Truncated"
 
 

@@ -192,7 +192,7 @@ async fn forged_open_sessions_open_nothing(transport: Transport) {
             let answer = bus
                 .query(
                     &keys::worker_control("w1"),
-                    &Message::OpenSession(open.clone()),
+                    &Message::OpenSession(Box::new(open.clone())),
                     Duration::from_secs(2),
                 )
                 .await;
@@ -203,7 +203,7 @@ async fn forged_open_sessions_open_nothing(transport: Transport) {
     // The control: the same request, correctly signed by the coordinator's key, opens, from
     // the coordinator's identity; sent again, the replay is refused.
     let coordinator = Bus::open(&stack.client_as("coordinator")).await.unwrap();
-    let good = Message::OpenSession(open("genuine-1", &keys.coordinator));
+    let good = Message::OpenSession(Box::new(open("genuine-1", &keys.coordinator)));
     let answer = coordinator
         .query(&keys::worker_control("w1"), &good, T)
         .await;
@@ -526,7 +526,7 @@ async fn forged_events_and_reports_change_nothing(transport: Transport) {
         env_config: String::new(),
         lockstep: true,
     };
-    let receipt = |k: u32, key: &SigningKey| sealed::receipt(key, &meta(k), false);
+    let receipt = |k: u32, key: &SigningKey| sealed::receipt(key, &meta(k), [0; 32], false);
     let stranger = SigningKey::from_seed([0x66; 32]);
     for report in [
         EpisodeReport {
@@ -549,7 +549,7 @@ async fn forged_events_and_reports_change_nothing(transport: Transport) {
         let _ = worker
             .query(
                 keys::COORDINATOR_EPISODE,
-                &Message::EpisodeReport(report),
+                &Message::EpisodeReport(Box::new(report)),
                 T,
             )
             .await;
@@ -567,7 +567,7 @@ async fn forged_events_and_reports_change_nothing(transport: Transport) {
         worker
             .query(
                 keys::COORDINATOR_EPISODE,
-                &Message::EpisodeReport(genuine),
+                &Message::EpisodeReport(Box::new(genuine)),
                 T
             )
             .await
@@ -653,11 +653,11 @@ async fn a_rogue_archiver_cannot_make_an_episode_vanish() {
     let count = answered.clone();
     let impostor = tokio::spawn(async move {
         while let Some(request) = commits.recv().await {
-            let Message::EpisodeRecord(record) = &request.message else {
+            let Message::SignedEpisode(episode) = &request.message else {
                 continue;
             };
-            let m = &record.meta;
-            let receipt = sealed::receipt(&fake, m, false);
+            let m = &episode.record.meta;
+            let receipt = sealed::receipt(&fake, m, episode.statement.value.content_hash, false);
             let reply =
                 Message::CommitReply(corral_wire::worker_to_archiver::CommitReply::Committed {
                     episode_id: m.episode_id.clone(),
@@ -766,16 +766,20 @@ async fn a_flood_costs_nobody_else_a_step(transport: Transport) {
     mallory.close().await;
     let report = within(30, "stack stop", stack.stop()).await;
     let rate = sent as f64 / flooded_for.as_secs_f64();
+    let w = &report.workers[0];
     eprintln!(
-        "flood: {rate:.0} actions/s sent; the worker dropped {} undecoded (its cap is 10000/s a session)",
-        report.workers[0].actions_capped
+        "flood: {rate:.0} actions/s sent, {} reached the worker, which dropped {} undecoded (its \
+         cap is 10000/s a session)",
+        w.actions_arrived, w.actions_capped
     );
-    if transport == Transport::Plain && rate > 30_000.0 {
-        // Nothing stops the flood before the worker on plain TCP: its own cap must have.
+    // The sender's and the router's queues drop some of a flood (actions travel with Drop), so
+    // what reaches the worker varies with the machine's load. Whenever more arrived than the
+    // cap lets through in the flood's one-second windows, the cap must have dropped the rest.
+    let windows = flooded_for.as_secs() + 2;
+    if w.actions_arrived > 10_000 * windows {
         assert!(
-            report.workers[0].actions_capped > 0,
-            "{:?}",
-            report.workers[0]
+            w.actions_capped >= w.actions_arrived - 10_000 * windows,
+            "{w:?}"
         );
     }
 }
@@ -785,11 +789,9 @@ async fn a_flood_costs_nobody_else_a_step_over_tcp() {
     a_flood_costs_nobody_else_a_step(Transport::Plain).await;
 }
 
-/// NOT FIXED YET, so ignored (run it with `--ignored`): over TLS a flood of 40k–500k actions/s
-/// from one operator still costs the worker its link in about half of the runs, although the
-/// router forwards at most 5000/s of them. The router
-/// itself suffers on the flooder's link; the fix is still open.
-#[ignore = "known failure: a sustained flood over TLS still loses the worker's link"]
+/// Over TLS the flood also crosses the router's per-operator limit. It used to cost the worker
+/// its link (or crash the process) now and then: Zenoh 1.10.2's TLS link read and wrote one
+/// rustls stream from two tasks at once; `vendor/zenoh-link-tls` is the patched link.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_flood_costs_nobody_else_a_step_over_tls() {
     a_flood_costs_nobody_else_a_step(Transport::Tls).await;

@@ -40,7 +40,7 @@ async fn malformed_bytes_everywhere_are_dropped_and_collection_goes_on() {
     }
     for key in [
         keys::coordinator_join("alice").as_str(),
-        keys::COORDINATOR_WORKER,
+        keys::coordinator_worker("w1").as_str(),
         keys::COORDINATOR_EPISODE,
         keys::ARCHIVER_COMMIT,
     ] {
@@ -320,7 +320,7 @@ async fn the_worker_enforces_session_time_limits_itself() {
     let r = bus
         .query(
             &keys::worker_control("w1"),
-            &Message::OpenSession(opened.clone()),
+            &Message::OpenSession(Box::new(opened.clone())),
             t,
         )
         .await
@@ -404,7 +404,7 @@ async fn the_worker_enforces_session_time_limits_itself() {
     let r = bus
         .query(
             &keys::worker_control("w1"),
-            &Message::OpenSession(open(sid, 300, 0.0)),
+            &Message::OpenSession(Box::new(open(sid, 300, 0.0))),
             t,
         )
         .await

@@ -353,7 +353,8 @@ commit_timeout_s = 3.0
                 f.display()
             );
             match corral_wire::decode(&std::fs::read(f).unwrap()).unwrap() {
-                Message::EpisodeRecord(r) => r.meta.episode_id,
+                // The worker spools what it sends: the record with its signed statement.
+                Message::SignedEpisode(e) => e.record.meta.episode_id,
                 other => panic!("{} holds a {}", f.display(), other.kind()),
             }
         })

@@ -10,6 +10,8 @@
 //!   replay client, each recording a tagged episode.
 //! - `forgery`: every forgery of sessions, actions, control, events and counts that a fellow
 //!   operator or a compromised host could try, on plain TCP and over mutual TLS.
+//! - `provenance`: datasets of two sites verify against their coordinators' keys, and so does
+//!   their merge; the archiver refuses episodes whose provenance does not hold.
 //! - `checks`: the dataset assertions both share.
 
 // Tests unwrap by design.
@@ -21,6 +23,7 @@ mod forgery;
 mod inprocess;
 mod kill9;
 mod multiprocess;
+mod provenance;
 mod python_client;
 mod replay;
 mod security;

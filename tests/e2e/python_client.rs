@@ -75,9 +75,19 @@ async fn python_client_records_a_tagged_episode() {
     let first = run_client(&stack.endpoint, &["--episodes", "1"]).await;
     assert!(first.contains("task pendulum-swingup"), "{first}");
     assert!(first.contains("1 episodes recorded as alice"), "{first}");
-    // The second take is ended by the client after 30 steps.
+    // The second take is ended by the client after 30 steps, unless the pendulum (its start is
+    // drawn from the session's seed) reaches the top and ends the episode itself before that.
     let second = run_client(&stack.endpoint, &["--episodes", "1", "--max-steps", "30"]).await;
-    assert!(second.contains("Failure after 30 steps"), "{second}");
+    let early_success = second
+        .split("Success after ")
+        .nth(1)
+        .and_then(|rest| rest.split(' ').next())
+        .and_then(|n| n.parse::<u32>().ok())
+        .filter(|&n| n < 30);
+    assert!(
+        second.contains("Failure after 30 steps") || early_success.is_some(),
+        "{second}"
+    );
 
     stack.wait_committed(2, 30).await;
     let report = within(30, "stack stop", stack.stop()).await;
@@ -120,6 +130,14 @@ async fn python_client_records_a_tagged_episode() {
     let (ended, natural): (Vec<_>, Vec<_>) = episodes.iter().partition(|m| printed(m, &second));
     let (natural, ended) = (natural[0], ended[0]);
     assert_ne!(natural.outcome, EpisodeOutcome::Aborted);
-    assert_eq!(ended.outcome, EpisodeOutcome::Failure);
-    assert_eq!(ended.length, 30);
+    match early_success {
+        Some(steps) => {
+            assert_eq!(ended.outcome, EpisodeOutcome::Success);
+            assert_eq!(ended.length, steps);
+        }
+        None => {
+            assert_eq!(ended.outcome, EpisodeOutcome::Failure);
+            assert_eq!(ended.length, 30);
+        }
+    }
 }

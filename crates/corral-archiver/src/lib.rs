@@ -1,7 +1,7 @@
 //! The archiver: the one writer of the dataset.
 //!
-//! Workers send finished episodes as `EpisodeRecord` queries on `corral/v1/archiver/commit`;
-//! the archiver checks their structure, commits them through [`corral_dataset::DatasetWriter`]
+//! Workers send finished episodes as `SignedEpisode` queries on `corral/v1/archiver/commit`;
+//! the archiver checks their provenance ([`check_signed_episode`]) and structure, commits them through [`corral_dataset::DatasetWriter`]
 //! (durable before the reply: chunk flushed, file and manifest fsynced) and answers
 //! `Committed` or, for an episode it already holds with the same content, `AlreadyCommitted`.
 //! A worker keeps every episode until it gets one of those answers, so a lost reply or an
@@ -17,11 +17,9 @@
 //!
 //! Every episode then goes through the validation gate ([`corral_dataset::validate`]). One that
 //! fails it is **committed in quarantine** (its `validation` tag says `quarantined`, with its
-//! reasons; kept, never dropped) and answered `Refused` with a reason starting
-//! `quarantined:` once it is durable. `Refused` is what makes both the worker and the
-//! coordinator treat it right with the existing protocol: the worker stops retrying and reports
-//! it as not committed, so the coordinator never counts it towards the plan (the archiver's own
-//! report says the same). A re-sent quarantined episode is recognised by its content hash and
+//! reasons; kept, never dropped) and answered `Committed` once it is durable, with a receipt
+//! that says `quarantined: true`: the worker stops retrying, and the coordinator never counts
+//! it towards the plan. A re-sent quarantined episode is recognised by its content hash and
 //! answered the same way.
 //!
 //! An episode that can never be stored (malformed, NaN, same id with other content) is answered
@@ -31,23 +29,27 @@
 //! and says why. Every episode committed before that stays in the dataset.
 
 mod check;
+mod provenance;
 
 use std::future::Future;
 use std::path::PathBuf;
 use std::sync::mpsc as std_mpsc;
 
 use corral_bus::{Bus, BusConfig, keys};
+use corral_dataset::provenance::Provenance;
 use corral_dataset::validate::{GateConfig, check_episode};
 use corral_dataset::{
     CommitOutcome, CommitTags, DatasetError, DatasetSummary, DatasetWriter, Validation,
     WriterOptions,
 };
 use corral_wire::Message;
-use corral_wire::worker_to_archiver::{CommitReply, EpisodeRecord};
+use corral_wire::auth::{CommitReceipt, Key32, SignedReceipt, SigningKey, hex, parse_key};
+use corral_wire::worker_to_archiver::{CommitReply, SignedEpisode};
 use thiserror::Error;
 use tokio::sync::oneshot;
 
 pub use check::check_structure;
+pub use provenance::{CoordinatorTrust, Refusal, check_signed_episode};
 
 /// Errors that stop the archiver.
 #[derive(Debug, Error)]
@@ -91,6 +93,9 @@ pub struct ArchiverConfig {
     /// Where the signing key is kept (0600). `None`: `<out_dir>.archiver.key`, beside the
     /// dataset directory (never inside it, so a copied dataset does not carry the secret).
     pub key_path: Option<PathBuf>,
+    /// Whose grants make an episode acceptable. `None`: trust on first use, pinned beside the
+    /// signing key ([`ArchiverConfig::coordinator_pin_file`]).
+    pub coordinator_trust: Option<CoordinatorTrust>,
 }
 
 impl ArchiverConfig {
@@ -103,22 +108,44 @@ impl ArchiverConfig {
             gate: GateConfig::default(),
             signing_key: None,
             key_path: None,
+            coordinator_trust: None,
         }
     }
 
     /// Signs with `keys.archiver` (one process).
     pub fn embedded(mut self, keys: &corral_wire::auth::EmbeddedKeys) -> ArchiverConfig {
         self.signing_key = Some(keys.archiver.clone());
+        self.coordinator_trust = Some(CoordinatorTrust::Pinned(keys.coordinator.public()));
         self
+    }
+
+    /// Whose grants it takes (see [`ArchiverConfig::coordinator_trust`]).
+    pub fn coordinator_trust(&self) -> CoordinatorTrust {
+        self.coordinator_trust
+            .clone()
+            .unwrap_or_else(|| CoordinatorTrust::FirstUse {
+                pin_file: Some(self.coordinator_pin_file()),
+            })
+    }
+
+    /// Where a coordinator key trusted on first use is kept: beside the signing key, its
+    /// extension `.key` replaced by `.coordinator.pub` (`data.archiver.key` →
+    /// `data.archiver.coordinator.pub`).
+    pub fn coordinator_pin_file(&self) -> PathBuf {
+        self.key_file().with_extension("coordinator.pub")
+    }
+
+    fn beside_dataset(&self, suffix: &str) -> PathBuf {
+        let mut name = self.out_dir.file_name().unwrap_or_default().to_os_string();
+        name.push(suffix);
+        self.out_dir.with_file_name(name)
     }
 
     /// Where the signing key lives (see [`ArchiverConfig::key_path`]).
     pub fn key_file(&self) -> PathBuf {
-        self.key_path.clone().unwrap_or_else(|| {
-            let mut name = self.out_dir.file_name().unwrap_or_default().to_os_string();
-            name.push(".archiver.key");
-            self.out_dir.with_file_name(name)
-        })
+        self.key_path
+            .clone()
+            .unwrap_or_else(|| self.beside_dataset(".archiver.key"))
     }
 
     /// The signing key: given, or loaded from (made at) [`ArchiverConfig::key_file`].
@@ -142,8 +169,11 @@ pub struct ArchiverReport {
     pub committed: u32,
     /// Re-sent episodes recognised as already committed.
     pub duplicates: u32,
-    /// Episodes refused for their structure.
+    /// Episodes refused for their structure or content.
     pub refused: u32,
+    /// Episodes refused because their provenance did not hold (a signature, the grant, the
+    /// worker key, the tags); nothing of them is stored.
+    pub unproven: u32,
     /// Episodes written in this run in quarantine (failed the validation gate).
     pub quarantined: u32,
     /// The dataset after `finish`.
@@ -151,12 +181,14 @@ pub struct ArchiverReport {
 }
 
 /// What became of one episode: the decision of [`archive_episode`].
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum Archived {
     /// Passed the gate; durable now (`written`) or already committed with this content.
     Committed {
         /// Written by this call (`false`: already in the dataset).
         written: bool,
+        /// The archiver's signed receipt (the one stored with the episode when `written`).
+        receipt: SignedReceipt,
     },
     /// Failed the gate; durable in quarantine now (`written`) or already committed.
     Quarantined {
@@ -164,6 +196,8 @@ pub enum Archived {
         written: bool,
         /// The gate's findings, `code: detail` each.
         reasons: Vec<String>,
+        /// The archiver's signed receipt, `quarantined: true`.
+        receipt: SignedReceipt,
     },
     /// Not stored: structurally malformed, content the dataset cannot hold (NaN), or the id is
     /// taken by other content. Permanent.
@@ -171,20 +205,89 @@ pub enum Archived {
         /// Why.
         reason: String,
     },
+    /// Not stored: its provenance does not hold. Permanent.
+    Unproven(Refusal),
 }
 
-/// Checks, gates and commits one episode. `Err` only when the dataset cannot be written (the
-/// archiver stops then); everything about the episode itself is in [`Archived`].
+/// The coordinator key the archiver trusts, as it learns it.
+#[derive(Debug)]
+pub struct Trust {
+    trusted: Option<Key32>,
+    pin_file: Option<PathBuf>,
+}
+
+impl Trust {
+    /// From the configuration (loading a key pinned earlier).
+    pub fn new(trust: &CoordinatorTrust) -> Result<Trust, ArchiverError> {
+        Ok(match trust {
+            CoordinatorTrust::Pinned(k) => Trust {
+                trusted: Some(*k),
+                pin_file: None,
+            },
+            CoordinatorTrust::FirstUse { pin_file } => Trust {
+                trusted: match pin_file {
+                    Some(path) => corral_bus::keyfile::load_pinned(path)?,
+                    None => None,
+                },
+                pin_file: pin_file.clone(),
+            },
+        })
+    }
+
+    /// The key trusted now.
+    pub fn trusted(&self) -> Option<Key32> {
+        self.trusted
+    }
+
+    /// Trusts `key` from now on: the first grant's signer, or the key a rotation led to.
+    fn learn(&mut self, key: Key32) {
+        if self.trusted == Some(key) {
+            return;
+        }
+        match self.trusted {
+            None => {
+                tracing::warn!(key = %hex(&key), "trusting the coordinator key on first use (pin it with --coordinator-key)")
+            }
+            Some(old) => {
+                tracing::info!(old = %hex(&old), new = %hex(&key), "following the coordinator's key rotation")
+            }
+        }
+        self.trusted = Some(key);
+        if let Some(path) = &self.pin_file
+            && let Err(e) = corral_bus::keyfile::store_public_key(path, &key)
+        {
+            tracing::warn!(error = %e, "pinned coordinator key not stored; it holds until the archiver stops");
+        }
+    }
+}
+
+/// Checks, gates and commits one episode: its provenance first ([`check_signed_episode`]),
+/// then its structure and the gate; the receipt is signed before the commit and stored with the
+/// episode. `Err` only when the dataset cannot be written (the archiver stops then);
+/// everything about the episode itself is in [`Archived`].
 pub fn archive_episode(
     writer: &mut DatasetWriter,
-    record: &EpisodeRecord,
+    episode: &SignedEpisode,
     gate: &GateConfig,
+    key: &SigningKey,
+    trust: &mut Trust,
 ) -> Result<Archived, DatasetError> {
+    let record = &episode.record;
     let episode_id = &record.meta.episode_id;
     if let Err(problems) = check_structure(record) {
         return Ok(Archived::Refused {
             reason: format!("malformed episode {episode_id}: {}", problems.join("; ")),
         });
+    }
+    let hash = corral_dataset::content_hash(record);
+    let Some(hash_bytes) = parse_key(&hash) else {
+        return Ok(Archived::Refused {
+            reason: format!("content hash {hash} is not 32 bytes"),
+        });
+    };
+    match check_signed_episode(episode, &hash_bytes, trust.trusted(), &key.public()) {
+        Ok(signer) => trust.learn(signer),
+        Err(refusal) => return Ok(Archived::Unproven(refusal)),
     }
     let report = check_episode(record, gate);
     let validation = if report.passed() {
@@ -192,16 +295,40 @@ pub fn archive_episode(
     } else {
         Validation::Quarantined(report.reasons())
     };
+    let receipt = match key.sign_receipt(CommitReceipt::of(
+        &record.meta,
+        hash_bytes,
+        validation.is_quarantined(),
+        corral_wire::unix_now_ns(),
+    )) {
+        Ok(r) => r,
+        Err(e) => {
+            return Ok(Archived::Refused {
+                reason: format!("cannot sign a receipt: {e}"),
+            });
+        }
+    };
+    let provenance = Provenance {
+        statement: episode.statement.clone(),
+        worker_keys: episode.worker_keys.clone(),
+        rotations: episode.coordinator_rotations.clone(),
+        receipt: receipt.clone(),
+    };
     let tags = CommitTags {
         validation: validation.clone(),
+        provenance: Some(provenance.to_tag()),
         ..CommitTags::default()
     };
     match writer.commit_with(record, &tags) {
         Ok(outcome) => {
             let written = outcome == CommitOutcome::Written;
             Ok(match validation {
-                Validation::Passed => Archived::Committed { written },
-                Validation::Quarantined(reasons) => Archived::Quarantined { written, reasons },
+                Validation::Passed => Archived::Committed { written, receipt },
+                Validation::Quarantined(reasons) => Archived::Quarantined {
+                    written,
+                    reasons,
+                    receipt,
+                },
             })
         }
         // Same id with different content, or content the dataset cannot hold (NaN):
@@ -217,7 +344,7 @@ pub fn archive_episode(
 
 enum Job {
     Commit(
-        Box<EpisodeRecord>,
+        Box<SignedEpisode>,
         oneshot::Sender<Result<Archived, DatasetError>>,
     ),
     Finish(oneshot::Sender<Result<DatasetSummary, DatasetError>>),
@@ -233,6 +360,15 @@ pub async fn run(
         dir: dir.clone(),
         source,
     };
+    if cfg!(feature = "negative-control-no-provenance")
+        && std::env::var_os("CORRAL_NEGATIVE_CONTROL").is_none()
+    {
+        return Err(ArchiverError::InvalidGate {
+            reason: "this archiver was built without provenance checks (feature \
+                     negative-control-no-provenance), for CI's negative control only"
+                .into(),
+        });
+    }
     // Open the dataset before joining the bus: an archiver that cannot write says so at once.
     config
         .gate
@@ -244,15 +380,18 @@ pub async fn run(
     // exactly which robot made each episode.
     writer.set_embodiment_resolver(embodiment_definition);
     let gate = config.gate.clone();
+    let key = config.resolve_signing_key()?;
+    let trust = Trust::new(&config.coordinator_trust())?;
     // File I/O and fsync block: the writer lives on its own thread, fed by a bounded queue
     // (4 jobs; senders wait when it is full, so workers see backpressure, never loss).
     let (jobs_tx, jobs_rx) = std_mpsc::sync_channel::<Job>(4);
     let thread = std::thread::Builder::new()
         .name("dataset-writer".into())
-        .spawn(move || writer_thread(writer, &gate, jobs_rx))
+        .spawn({
+            let key = key.clone();
+            move || writer_thread(writer, &gate, &key, trust, jobs_rx)
+        })
         .map_err(|_| ArchiverError::WriterGone)?;
-
-    let key = config.resolve_signing_key()?;
     let bus = Bus::open(&config.bus).await?;
     let commits = bus.queryable(keys::ARCHIVER_COMMIT, 16).await?;
     let announcer = tokio::spawn(announce_key(bus.clone(), key.public()));
@@ -274,77 +413,43 @@ pub async fn run(
             () = &mut shutdown => break,
             r = commits.recv() => match r { Some(r) => r, None => break },
         };
-        let Message::EpisodeRecord(record) = &request.message else {
-            let reason = format!("commit does not accept {}", request.message.kind());
-            reply(request, Message::Refused { reason }).await;
-            continue;
+        let episode = match &request.message {
+            Message::SignedEpisode(episode) => episode.clone(),
+            Message::EpisodeRecord(record) => {
+                report.unproven += 1;
+                let reason = format!(
+                    "provenance check `statement` failed: episode {} comes without the worker's \
+                     signed statement (workers send SignedEpisode)",
+                    record.meta.episode_id
+                );
+                tracing::warn!(episode = %record.meta.episode_id, "refusing an unsigned episode");
+                reply(request, Message::Refused { reason }).await;
+                continue;
+            }
+            other => {
+                let reason = format!("commit does not accept {}", other.kind());
+                reply(request, Message::Refused { reason }).await;
+                continue;
+            }
         };
-        let episode_id = record.meta.episode_id.clone();
+        let episode_id = episode.record.meta.episode_id.clone();
+        let meta = episode.record.meta.clone();
         let (tx, rx) = oneshot::channel();
-        let Message::EpisodeRecord(record) = request.message.clone() else {
-            continue;
-        };
-        let meta = record.meta.clone();
-        let receipt = |quarantined: bool| {
-            key.sign_receipt(corral_wire::auth::CommitReceipt::of(
-                &meta,
-                quarantined,
-                corral_wire::unix_now_ns(),
-            ))
-        };
-        if jobs_tx.send(Job::Commit(record, tx)).is_err() {
+        if jobs_tx.send(Job::Commit(episode, tx)).is_err() {
             failure = Some(ArchiverError::WriterGone);
             break;
         }
         match rx.await {
             Ok(Ok(archived)) => {
-                let (written, quarantined) = match &archived {
-                    Archived::Committed { written } => (*written, false),
-                    Archived::Quarantined { written, reasons } => {
+                let (written, receipt) = match archived {
+                    Archived::Committed { written, receipt } => (written, receipt),
+                    Archived::Quarantined {
+                        written,
+                        reasons,
+                        receipt,
+                    } => {
                         tracing::warn!(episode = %episode_id, ?reasons, "committed in quarantine");
-                        (*written, true)
-                    }
-                    Archived::Refused { .. } => (false, false),
-                };
-                let (answer, committed) = match archived {
-                    Archived::Committed { .. } | Archived::Quarantined { .. } => {
-                        let receipt = match receipt(quarantined) {
-                            Ok(r) => r,
-                            Err(e) => {
-                                // Durable, but unprovable: the worker keeps it and retries.
-                                tracing::error!(episode = %episode_id, error = %e, "cannot sign a receipt");
-                                let reason = format!("cannot sign a receipt: {e}");
-                                reply(
-                                    request,
-                                    Message::CommitReply(CommitReply::Failed {
-                                        episode_id,
-                                        reason,
-                                    }),
-                                )
-                                .await;
-                                continue;
-                            }
-                        };
-                        match (written, quarantined) {
-                            (true, false) => report.committed += 1,
-                            (true, true) => report.quarantined += 1,
-                            (false, _) => report.duplicates += 1,
-                        }
-                        if written && !quarantined {
-                            tracing::info!(episode = %episode_id, "committed");
-                        }
-                        let answer = if written {
-                            CommitReply::Committed {
-                                episode_id,
-                                receipt: receipt.clone(),
-                            }
-                        } else {
-                            CommitReply::AlreadyCommitted {
-                                episode_id,
-                                receipt: receipt.clone(),
-                            }
-                        };
-                        (Message::CommitReply(answer), Some(receipt))
+                        (written, receipt)
                     }
                     Archived::Refused { reason } => {
                         report.refused += 1;
@@ -354,17 +459,52 @@ pub async fn run(
                         reply(request, Message::Refused { reason }).await;
                         continue;
                     }
+                    Archived::Unproven(refusal) => {
+                        report.unproven += 1;
+                        tracing::warn!(episode = %episode_id, check = refusal.check, detail = %refusal.detail, "refusing an episode whose provenance does not hold; nothing stored");
+                        reply(
+                            request,
+                            Message::Refused {
+                                reason: refusal.to_string(),
+                            },
+                        )
+                        .await;
+                        continue;
+                    }
+                };
+                let quarantined = receipt.receipt.quarantined;
+                match (written, quarantined) {
+                    (true, false) => report.committed += 1,
+                    (true, true) => report.quarantined += 1,
+                    (false, _) => report.duplicates += 1,
+                }
+                if written && !quarantined {
+                    tracing::info!(episode = %episode_id, "committed");
+                }
+                let answer = if written {
+                    CommitReply::Committed {
+                        episode_id,
+                        receipt: receipt.clone(),
+                    }
+                } else {
+                    CommitReply::AlreadyCommitted {
+                        episode_id,
+                        receipt: receipt.clone(),
+                    }
                 };
                 let report = corral_wire::worker_to_coordinator::EpisodeReport {
-                    committed: committed.as_ref().is_some_and(|r| !r.receipt.quarantined),
+                    committed: !quarantined,
                     meta,
-                    receipt: committed,
+                    receipt: Some(receipt),
                 };
-                if reports.try_send(Message::EpisodeReport(report)).is_err() {
+                if reports
+                    .try_send(Message::EpisodeReport(Box::new(report)))
+                    .is_err()
+                {
                     // The worker's own report still arrives; this one is the safety net.
                     tracing::warn!("coordinator report queue full; relying on the worker's report");
                 }
-                reply(request, answer).await;
+                reply(request, Message::CommitReply(answer)).await;
             }
             Ok(Err(e)) => {
                 tracing::error!(episode = %episode_id, error = %e, "cannot write the dataset; stopping");
@@ -410,15 +550,21 @@ pub async fn run(
     Ok(report)
 }
 
-fn writer_thread(mut writer: DatasetWriter, gate: &GateConfig, jobs: std_mpsc::Receiver<Job>) {
+fn writer_thread(
+    mut writer: DatasetWriter,
+    gate: &GateConfig,
+    key: &SigningKey,
+    mut trust: Trust,
+    jobs: std_mpsc::Receiver<Job>,
+) {
     while let Ok(job) = jobs.recv() {
         match job {
-            Job::Commit(record, reply) => {
+            Job::Commit(episode, reply) => {
                 let started = std::time::Instant::now();
-                let result = archive_episode(&mut writer, &record, gate);
+                let result = archive_episode(&mut writer, &episode, gate, key, &mut trust);
                 tracing::debug!(
-                    episode = %record.meta.episode_id,
-                    steps = record.steps.len(),
+                    episode = %episode.record.meta.episode_id,
+                    steps = episode.record.steps.len(),
                     micros = started.elapsed().as_micros() as u64,
                     "commit"
                 );

@@ -13,8 +13,13 @@ pub fn coordinator_join(operator_id: &str) -> String {
 }
 /// Key expression of every operator's join key (the coordinator's queryable).
 pub const COORDINATOR_JOINS: &str = "corral/v1/coordinator/join/*";
-/// Query: worker → coordinator, `WorkerHello` → `Ack`.
-pub const COORDINATOR_WORKER: &str = "corral/v1/coordinator/worker";
+/// Query: worker → coordinator, `WorkerHello` → `Ack`, on the worker's own key (with access
+/// control only the worker's certificate may use it, which binds the key it registers to it).
+pub fn coordinator_worker(worker_id: &str) -> String {
+    format!("{ROOT}/coordinator/worker/{worker_id}")
+}
+/// Key expression of every worker's hello key (the coordinator's queryable).
+pub const COORDINATOR_WORKERS: &str = "corral/v1/coordinator/worker/*";
 /// Query: worker → coordinator, `EpisodeReport` → `Ack`.
 pub const COORDINATOR_EPISODE: &str = "corral/v1/coordinator/episode";
 /// Query: any client → coordinator, `StatusRequest` → `Status`: every operator's row (for

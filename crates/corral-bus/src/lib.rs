@@ -199,11 +199,14 @@ impl Bus {
         let bad = self.bad_input.clone();
         let dropped = Arc::new(AtomicU64::new(0));
         let dropped_in_callback = dropped.clone();
+        let arrived = Arc::new(AtomicU64::new(0));
+        let arrived_in_callback = arrived.clone();
         let window = Mutex::new((std::time::Instant::now(), 0u32));
         let subscriber = self
             .session
             .declare_subscriber(key.to_string())
             .callback(move |sample| {
+                arrived_in_callback.fetch_add(1, Ordering::Relaxed);
                 if per_second != u32::MAX {
                     let Ok(mut w) = window.lock() else { return };
                     let now = std::time::Instant::now();
@@ -226,6 +229,7 @@ impl Bus {
         Ok(Latest {
             rx,
             dropped,
+            arrived,
             _subscriber: subscriber,
         })
     }
@@ -460,10 +464,16 @@ impl Publisher {
 pub struct Latest {
     rx: watch::Receiver<Option<Received>>,
     dropped: Arc<AtomicU64>,
+    arrived: Arc<AtomicU64>,
     _subscriber: zenoh::pubsub::Subscriber<()>,
 }
 
 impl Latest {
+    /// Samples that reached this subscriber, dropped by the cap or not.
+    pub fn arrived(&self) -> u64 {
+        self.arrived.load(Ordering::Relaxed)
+    }
+
     /// Samples dropped by the cap of [`Bus::subscribe_latest_capped`].
     pub fn dropped(&self) -> u64 {
         self.dropped.load(Ordering::Relaxed)
@@ -613,5 +623,59 @@ impl AliveWatch {
             SampleKind::Put => Presence::Joined(key),
             SampleKind::Delete => Presence::Left(key),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The cap of `subscribe_latest_capped` takes at most its rate in each second and counts the
+    /// rest: 2,000 messages sent reliably within a second to a subscriber capped at 100 per
+    /// second all arrive, and at least 1,800 of them are dropped undecoded.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_capped_subscriber_takes_its_rate_and_counts_the_rest() {
+        let endpoint = free_tcp_endpoint().unwrap();
+        let router = Bus::open(&BusConfig::router(vec![endpoint.clone()]))
+            .await
+            .unwrap();
+        let client = BusConfig::client(vec![endpoint]);
+        let receiver = Bus::open(&client).await.unwrap();
+        let sender = Bus::open(&client).await.unwrap();
+        let key = "corral/v1/test/capped";
+        let latest = receiver.subscribe_latest_capped(key, 100).await.unwrap();
+        let publisher = sender.publisher(key, Qos::Reliable).await.unwrap();
+        // The subscriber's declaration reaches the sender first.
+        let deadline = std::time::Instant::now() + Duration::from_secs(10);
+        while latest.arrived() == 0 {
+            assert!(std::time::Instant::now() < deadline, "nothing arrives");
+            publisher.put(&Message::Ack).await.unwrap();
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        let before = latest.arrived();
+        let started = std::time::Instant::now();
+        for _ in 0..2000 {
+            publisher.put(&Message::Ack).await.unwrap();
+        }
+        let sent_in = started.elapsed();
+        let deadline = std::time::Instant::now() + Duration::from_secs(10);
+        while latest.arrived() < before + 2000 {
+            assert!(
+                std::time::Instant::now() < deadline,
+                "{} arrived",
+                latest.arrived()
+            );
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        // Within one second at most 100 pass (two windows if the burst straddled one edge).
+        let windows = sent_in.as_secs() + 2;
+        assert!(
+            latest.dropped() >= 2000 - 100 * windows,
+            "dropped {} of 2000 sent in {sent_in:?}",
+            latest.dropped()
+        );
+        sender.close().await;
+        receiver.close().await;
+        router.close().await;
     }
 }

@@ -40,9 +40,9 @@
 //!
 //! | identity | serve | ask | publish | subscribe | hold | watch |
 //! |---|---|---|---|---|---|---|
-//! | `coordinator` | `coordinator/join/*`, `coordinator/worker`, `coordinator/episode`, `coordinator/status`, `coordinator/status/*`, `coordinator/archiver` | `worker/*/control`, `coordinator/status` ¹ | `session/*/*/event` ² | `session/*/*/event` | `alive/coordinator` | `alive/worker/*`, `alive/operator/*`, `alive/archiver` |
+//! | `coordinator` | `coordinator/join/*`, `coordinator/worker/*`, `coordinator/episode`, `coordinator/status`, `coordinator/status/*`, `coordinator/archiver` | `worker/*/control`, `coordinator/status` ¹ | `session/*/*/event` ² | `session/*/*/event` | `alive/coordinator` | `alive/worker/*`, `alive/operator/*`, `alive/archiver` |
 //! | `archiver` | `archiver/commit` | `coordinator/episode`, `coordinator/archiver` | | | `alive/archiver` | `alive/coordinator`, `alive/archiver` ¹ |
-//! | `worker-<id>` | `worker/<id>/control`, `session/*/*/control` | `coordinator/worker`, `coordinator/episode`, `archiver/commit` | `session/*/*/obs`, `session/*/*/event` | `session/*/*/action` | `alive/worker/<id>` | `alive/coordinator`, `alive/archiver`, `alive/operator/*`, `alive/worker/<id>` ¹ |
+//! | `worker-<id>` | `worker/<id>/control`, `session/*/*/control` | `coordinator/worker/<id>`, `coordinator/episode`, `archiver/commit` | `session/*/*/obs`, `session/*/*/event` | `session/*/*/action` | `alive/worker/<id>` | `alive/coordinator`, `alive/archiver`, `alive/operator/*`, `alive/worker/<id>` ¹ |
 //! | `gateway` | | `coordinator/join/*`, `session/*/*/control` | `session/*/*/action` | `session/*/*/obs`, `session/*/*/event` | `alive/operator/*` | |
 //! | operator `X` | | `coordinator/join/X`, `coordinator/status/X`, `session/X/*/control` | `session/X/*/action` | `session/X/*/obs`, `session/X/*/event` | `alive/operator/X` | |
 //! | `admin` | | `coordinator/status` | | | | |
@@ -309,7 +309,7 @@ impl Role<'_> {
                     Serve,
                     &[
                         "coordinator/join/*",
-                        "coordinator/worker",
+                        "coordinator/worker/*",
                         "coordinator/episode",
                         "coordinator/status",
                         "coordinator/status/*",
@@ -334,15 +334,9 @@ impl Role<'_> {
             Role::Worker(id) => {
                 let control = format!("worker/{id}/control");
                 let alive = format!("alive/worker/{id}");
+                let hello = format!("coordinator/worker/{id}");
                 add(Serve, &[&control, "session/*/*/control"]);
-                add(
-                    Ask,
-                    &[
-                        "coordinator/worker",
-                        "coordinator/episode",
-                        "archiver/commit",
-                    ],
-                );
+                add(Ask, &[&hello, "coordinator/episode", "archiver/commit"]);
                 add(Publish, &["session/*/*/obs", "session/*/*/event"]);
                 add(Subscribe, &["session/*/*/action"]);
                 add(Hold, &[&alive]);
@@ -608,7 +602,7 @@ mod tests {
         let mut cases = Vec::new();
         for key in [
             "coordinator/join/*",
-            "coordinator/worker",
+            "coordinator/worker/*",
             "coordinator/episode",
             "coordinator/status",
             "coordinator/status/*",
@@ -697,7 +691,9 @@ mod tests {
                 (w, OUT, QUERY, "session/bob/s2/control", true),
                 (w, IN, REPLY, "session/bob/s2/control", true),
                 (w, IN, TOKEN, "alive/worker/w1", true),
-                (w, IN, QUERY, "coordinator/worker", true),
+                (w, IN, QUERY, "coordinator/worker/w1", true),
+                (w, IN, QUERY, "coordinator/worker/w2", false),
+                (w, IN, QUERY, "coordinator/worker/*", false),
                 (w, IN, QUERY, "coordinator/episode", true),
                 (w, IN, QUERY, "archiver/commit", true),
                 (w, OUT, REPLY, "archiver/commit", true),
@@ -718,7 +714,7 @@ mod tests {
                 (w, OUT, QUERY, "worker/w2/control", false),
                 (w, IN, REPLY, "worker/w2/control", false),
                 (w, IN, SERVE, "archiver/commit", false),
-                (w, IN, SERVE, "coordinator/worker", false),
+                (w, IN, SERVE, "coordinator/worker/w1", false),
                 (w, IN, SERVE, "coordinator/join", false),
                 (w, IN, TOKEN, "alive/worker/w2", false),
                 (w, IN, TOKEN, "alive/archiver", false),
@@ -767,7 +763,7 @@ mod tests {
                 (g, IN, SERVE, "worker/w1/control", false),
                 (g, OUT, QUERY, "coordinator/join/alice", false),
                 (g, OUT, QUERY, "session/alice/s1/control", false),
-                (g, IN, QUERY, "coordinator/worker", false),
+                (g, IN, QUERY, "coordinator/worker/w1", false),
                 (g, IN, QUERY, "coordinator/episode", false),
                 (g, IN, QUERY, "coordinator/archiver", false),
                 (g, IN, QUERY, "coordinator/status", false),
@@ -815,7 +811,7 @@ mod tests {
                 (o, IN, PUT, "session/bob/s1/action", false),
                 (o, IN, QUERY, "session/bob/s1/control", false),
                 (o, OUT, REPLY, "session/bob/s1/control", false),
-                (o, IN, QUERY, "coordinator/worker", false),
+                (o, IN, QUERY, "coordinator/worker/w1", false),
                 (o, IN, QUERY, "coordinator/episode", false),
                 (o, IN, QUERY, "coordinator/archiver", false),
                 (o, IN, QUERY, "archiver/commit", false),

@@ -62,6 +62,10 @@ pub enum Command {
     Health(crate::health_cmd::HealthArgs),
     /// Manage the operator registry file: add (prints a new token once), list, revoke, rotate.
     Operators(crate::operators_cmd::OperatorsArgs),
+    /// Show and rotate the signing keys of the coordinator, workers, archiver and site, and
+    /// list the worker keys the coordinator trusts.
+    #[command(subcommand)]
+    Keys(crate::keys_cmd::KeysCommand),
 }
 
 /// How a role joins the bus; every flag overrides the config file's `[bus]`.
@@ -190,6 +194,10 @@ pub struct WorkerArgs {
     /// pinned in the spool directory.
     #[arg(long)]
     pub coordinator_key: Option<String>,
+    /// The file of the key that signs this worker's episode statements (0600; made on first
+    /// start). Default: `worker.key` in the spool directory.
+    #[arg(long)]
+    pub key: Option<PathBuf>,
 }
 
 #[derive(Debug, Args, Default)]
@@ -207,6 +215,11 @@ pub struct ArchiverArgs {
     /// and exit.
     #[arg(long)]
     pub print_key: bool,
+    /// Commit only episodes granted by this coordinator key (64 hex digits, or a file holding
+    /// them), or by a key it rotated to. Default: the first grant's key, pinned beside the
+    /// archiver's key file (`data.archiver.key` → `data.archiver.coordinator.pub`).
+    #[arg(long)]
+    pub coordinator_key: Option<String>,
 }
 
 #[derive(Debug, Args)]
@@ -317,6 +330,10 @@ pub enum DatasetCommand {
     Augment(crate::augment_cmd::AugmentArgs),
     /// Export to LeRobot v3.0 (parquet) or robomimic (HDF5) for training.
     Export(crate::export_cmd::ExportArgs),
+    /// Re-check every episode's provenance offline: signatures, tags against the grant,
+    /// content hashes, worker keys, and derived episodes back to their parents. Exits non-zero
+    /// naming each episode that fails.
+    Verify(crate::keys_cmd::VerifyArgs),
 }
 
 #[derive(Debug, Args)]

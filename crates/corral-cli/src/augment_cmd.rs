@@ -32,6 +32,11 @@ pub struct AugmentArgs {
     /// Write only the augmented copies, not the original episodes.
     #[arg(long)]
     pub no_originals: bool,
+    /// The site key that signs each copy's derivation record (0600; made on first use).
+    /// Default: $CORRAL_SITE_KEY, else ~/.config/corral/site.key. Its public key:
+    /// `corral keys show site`.
+    #[arg(long)]
+    pub site_key: Option<PathBuf>,
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
@@ -43,11 +48,25 @@ fn parse_transform(spec: &str) -> Result<Transform, String> {
 
 /// `corral dataset augment`.
 pub fn run(args: AugmentArgs) -> anyhow::Result<()> {
+    let site_key = args
+        .site_key
+        .clone()
+        .unwrap_or_else(crate::keys_cmd::default_site_key);
+    let (signer, created) = corral_bus::keyfile::load_or_create_signing_key(&site_key)
+        .with_context(|| format!("while loading the site key {}", site_key.display()))?;
+    if created {
+        eprintln!(
+            "made the site key {} (public key {}); back it up",
+            site_key.display(),
+            corral_wire::auth::hex(&signer.public())
+        );
+    }
     let request = AugmentRequest {
         transforms: args.transforms,
         copies: args.copies,
         seed: args.seed,
         keep_originals: !args.no_originals,
+        signer: Some(signer),
     };
     let bar = indicatif::ProgressBar::new(0);
     if let Ok(style) = indicatif::ProgressStyle::with_template(

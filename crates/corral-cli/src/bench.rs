@@ -112,6 +112,7 @@ fn auth_cost(action: &Message, n: usize) -> anyhow::Result<(f64, f64, f64)> {
         capability_hash: auth::hash(&key),
         event_key_hash: auth::hash(&key),
         archiver_key: signer.public(),
+        worker_key: signer.public(),
         issued_at_ns: 0,
         expires_at_ns: u64::MAX,
     })?;

@@ -10,6 +10,9 @@
 //!   `std::fs::copy` of the same shard files.
 //! * **scan**: the validation gate and statistics over every episode (a full read), against the
 //!   PyPI `mcap` reader iterating the same files' messages in Python.
+//! * **verify**: `corral dataset verify` of every episode's provenance (signatures, tags, content
+//!   hash; each episode is committed with the provenance the archiver stores), against the
+//!   read + gate part of the scan (what `corral dataset validate` does).
 //!
 //! Everything is written under a temporary directory that is removed at the end.
 
@@ -32,6 +35,7 @@ const TARGET_INGEST_STEPS_PER_S: f64 = 20_000.0;
 const TARGET_BYTES_PER_STEP: f64 = 7_000.0;
 const TARGET_MERGE_VS_COPY: f64 = 0.5;
 const TARGET_SCAN_VS_PYTHON: f64 = 10.0;
+const TARGET_VERIFY_VS_VALIDATE: f64 = 0.5;
 /// The naive JSON-per-episode design this format replaced, for context.
 const NAIVE_REFERENCE: &str = "~44 steps/s at ~145 KB/step";
 /// Episodes the naive baseline writes (it is ~30× larger per step, so a few suffice).
@@ -43,6 +47,66 @@ struct Row {
     value: String,
     target: String,
     verdict: &'static str,
+}
+
+/// The bench's site keys: coordinator seed 1, worker 2, archiver 3.
+fn bench_key(seed: u8) -> corral_wire::auth::SigningKey {
+    corral_wire::auth::SigningKey::from_seed([seed; 32])
+}
+
+/// The `provenance` tag the archiver would store for `episode`: a grant of its session for its
+/// tags, the worker's statement, the worker's key list and the receipt.
+fn bench_provenance(episode: &EpisodeRecord) -> anyhow::Result<String> {
+    use corral_wire::auth::{CommitReceipt, SessionGrant, parse_key};
+    use corral_wire::provenance::{EpisodeStatement, WorkerKey, WorkerKeyList, episode_index};
+    let m = &episode.meta;
+    let (coordinator, worker, archiver) = (bench_key(1), bench_key(2), bench_key(3));
+    let index = episode_index(&m.session_id, &m.episode_id)
+        .with_context(|| format!("{} is not an episode id of {}", m.episode_id, m.session_id))?;
+    let grant = coordinator.sign_grant(SessionGrant {
+        operator_id: m.operator_id.clone(),
+        proficiency: m.proficiency.clone(),
+        session_id: m.session_id.clone(),
+        worker_id: m.worker_id.clone(),
+        task_id: m.task_id.clone(),
+        embodiment: m.embodiment.clone(),
+        seed_base: m.seed.wrapping_sub(u64::from(index)),
+        max_episodes: index + 1,
+        lockstep: m.lockstep,
+        control_rate_hz: m.control_rate_hz,
+        limits: corral_wire::coordinator_to_worker::SessionLimits::NONE,
+        env_options_hash: [0; 32],
+        capability_hash: [0; 32],
+        event_key_hash: [0; 32],
+        archiver_key: archiver.public(),
+        worker_key: worker.public(),
+        issued_at_ns: m.started_at_ns,
+        expires_at_ns: m.started_at_ns,
+    })?;
+    let hash = parse_key(&corral_dataset::content_hash(episode)).context("content hash")?;
+    let provenance = corral_dataset::provenance::Provenance {
+        statement: worker.sign_statement(EpisodeStatement {
+            episode_id: m.episode_id.clone(),
+            episode_index: index,
+            worker_id: m.worker_id.clone(),
+            content_hash: hash,
+            grant,
+            signed_at_ns: m.ended_at_ns,
+        })?,
+        worker_keys: coordinator.sign_statement(WorkerKeyList {
+            issued_at_ns: m.started_at_ns,
+            keys: vec![WorkerKey {
+                worker_id: m.worker_id.clone(),
+                key: worker.public(),
+                valid_from_ns: 0,
+                valid_until_ns: None,
+                bound_by: "bench".into(),
+            }],
+        })?,
+        rotations: vec![],
+        receipt: archiver.sign_receipt(CommitReceipt::of(m, hash, false, m.ended_at_ns))?,
+    };
+    Ok(provenance.to_tag())
 }
 
 fn verdict(pass: bool) -> &'static str {
@@ -335,9 +399,15 @@ fn run_in(tmp: &Path, episodes: usize, steps_per_episode: usize) -> anyhow::Resu
             .flat_map(|s| &s.images)
             .map(|im: &CameraImage| im.data.len() as u64)
             .sum::<u64>();
+        // Signed as a worker and the archiver sign it (not timed: the archiver signs on the
+        // bus side).
+        let tags = corral_dataset::CommitTags {
+            provenance: Some(bench_provenance(&episode)?),
+            ..corral_dataset::CommitTags::default()
+        };
         let start = Instant::now();
         writers[i % 2]
-            .commit(&episode)
+            .commit_with(&episode, &tags)
             .with_context(|| format!("while committing episode {i}"))?;
         commit_time += start.elapsed();
         if naive_sample.len() < NAIVE_EPISODES {
@@ -561,6 +631,49 @@ fn run_in(tmp: &Path, episodes: usize, steps_per_episode: usize) -> anyhow::Resu
             });
         }
     }
+
+    // --- verify --------------------------------------------------------------------------
+    let anchors = corral_dataset::provenance::Anchors {
+        coordinators: vec![corral_wire::provenance::TrustedKey::always(
+            bench_key(1).public(),
+        )],
+        sites: vec![],
+    };
+    let start = Instant::now();
+    let mut verified = 0usize;
+    for half in &halves {
+        let report = corral_dataset::provenance::verify_dataset(half, &anchors)
+            .with_context(|| format!("while verifying {}", half.display()))?;
+        if let Some(bad) = report.failed().next() {
+            anyhow::bail!(
+                "episode {} fails verification: {:?}",
+                bad.episode_id,
+                bad.problems
+            );
+        }
+        verified += report.episodes.len();
+    }
+    let verify_time = start.elapsed();
+    let validate_time = read_time + gate_time;
+    let verify_ratio = validate_time.as_secs_f64() / verify_time.as_secs_f64().max(1e-9);
+    println!("\nverify (provenance of every episode: 4 signatures, tags, content hash)");
+    println!(
+        "  corral dataset verify                 {:>10.0} steps/s  ({verified} episodes, {:.3} s)",
+        per_s(total_steps, verify_time),
+        verify_time.as_secs_f64()
+    );
+    println!(
+        "  validate (read + gate, same episodes) {:>10.0} steps/s  ({:.3} s)",
+        per_s(total_steps, validate_time),
+        validate_time.as_secs_f64()
+    );
+    println!("  verify / validate                     {verify_ratio:>10.2}×");
+    rows.push(Row {
+        figure: "verify vs validate".into(),
+        value: format!("{verify_ratio:.2}×"),
+        target: format!("≥ {TARGET_VERIFY_VS_VALIDATE}×"),
+        verdict: verdict(verify_ratio >= TARGET_VERIFY_VS_VALIDATE),
+    });
 
     println!("\nsummary");
     let width = rows

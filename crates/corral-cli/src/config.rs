@@ -80,6 +80,9 @@ pub struct WorkerSection {
     pub coordinator_key: Option<String>,
     /// Seconds an operator's presence may be gone before its session is closed.
     pub abandon_grace_s: Option<f64>,
+    /// The worker's signing key file (relative to this file). Default: `worker.key` in the
+    /// spool directory.
+    pub key_path: Option<PathBuf>,
 }
 
 /// Parent of the worker spools when the config file names none.
@@ -94,6 +97,9 @@ pub struct ArchiverSection {
     pub validation: Option<corral_dataset::validate::GateConfig>,
     /// The receipt-signing key file (relative to this file). Default: `<out>.archiver.key`.
     pub key_path: Option<PathBuf>,
+    /// The coordinator key whose grants make episodes acceptable (64 hex digits, or a file
+    /// relative to this file). Default: trusted on first use, pinned beside the archiver's key.
+    pub coordinator_key: Option<String>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -373,6 +379,10 @@ pub fn worker(args: &WorkerArgs, file: &FileConfig) -> anyhow::Result<corral_wor
         }
         cfg.abandon_grace = std::time::Duration::from_secs_f64(g);
     }
+    cfg.key_path = args
+        .key
+        .clone()
+        .or_else(|| w.key_path.as_deref().map(|p| file.resolve(p)));
     Ok(cfg)
 }
 
@@ -397,6 +407,15 @@ pub fn archiver(
         .key
         .clone()
         .or_else(|| file.archiver.key_path.as_deref().map(|p| file.resolve(p)));
+    if let Some(text) = args
+        .coordinator_key
+        .as_deref()
+        .or(file.archiver.coordinator_key.as_deref())
+    {
+        cfg.coordinator_trust = Some(corral_archiver::CoordinatorTrust::Pinned(public_key(
+            text, file,
+        )?));
+    }
     Ok(cfg)
 }
 

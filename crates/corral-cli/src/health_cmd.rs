@@ -99,6 +99,7 @@ pub async fn run(args: HealthArgs, file: &FileConfig) -> anyhow::Result<()> {
                 id: w.id.clone(),
                 capacity: None,
                 coordinator_key: None,
+                key: None,
             };
             let id = config::worker(&as_worker, file)
                 .context("while resolving the worker's id")?

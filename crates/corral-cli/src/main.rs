@@ -17,6 +17,7 @@ mod dataset_cmd;
 mod export_cmd;
 mod gateway_cmd;
 mod health_cmd;
+mod keys_cmd;
 mod operators_cmd;
 mod replay;
 mod status;
@@ -160,8 +161,12 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
                 .await
                 .context("archiver")?;
             eprintln!(
-                "archiver stopped: {} committed, {} quarantined, {} duplicates, {} refused",
-                report.committed, report.quarantined, report.duplicates, report.refused
+                "archiver stopped: {} committed, {} quarantined, {} duplicates, {} refused, {} refused for their provenance",
+                report.committed,
+                report.quarantined,
+                report.duplicates,
+                report.refused,
+                report.unproven
             );
             Ok(())
         }
@@ -175,6 +180,8 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Dataset(DatasetCommand::Audit(args)) => audit_cmd::run(args),
         Command::Dataset(DatasetCommand::Augment(args)) => augment_cmd::run(args),
         Command::Dataset(DatasetCommand::Export(args)) => export_cmd::run(args),
+        Command::Dataset(DatasetCommand::Verify(args)) => keys_cmd::verify(args),
+        Command::Keys(command) => keys_cmd::run(command, &file),
         Command::Bench(args) => bench::run(args).await,
         Command::Status(args) => status::run(args, &file).await,
         Command::Replay(args) => replay::run(args),

@@ -82,6 +82,7 @@ fn client_bus(bus: &BusArgs, file: &FileConfig) -> anyhow::Result<BusConfig> {
         out: None,
         key: None,
         print_key: false,
+        coordinator_key: None,
     };
     Ok(config::archiver(&as_archiver, file)?.bus)
 }

@@ -3,6 +3,7 @@
 //! session connected to that router — the same topology as a multi-machine deployment.
 
 use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
@@ -163,6 +164,9 @@ pub async fn run(args: UpArgs) -> anyhow::Result<()> {
 
     // One process: every role pins the others' keys exactly; nothing is trusted on first use.
     let keys = corral_wire::auth::EmbeddedKeys::generate().context("while making keys")?;
+    // The run's coordinator key lives only in memory; its public half goes beside the dataset,
+    // so the dataset can be verified against it later.
+    let keys_file = record_coordinator_key(&args.out, &keys.coordinator.public())?;
     let archiver = tokio::spawn(corral_archiver::run(
         corral_archiver::ArchiverConfig::new(client(), args.out.clone()).embedded(&keys),
         stop_archiver.clone().cancelled_owned(),
@@ -286,8 +290,13 @@ pub async fn run(args: UpArgs) -> anyhow::Result<()> {
     }
     print_progress(&progress);
     println!(
-        "  archiver: {} committed, {} duplicates, {} refused",
-        archived.committed, archived.duplicates, archived.refused
+        "  archiver: {} committed, {} duplicates, {} refused, {} refused for their provenance",
+        archived.committed, archived.duplicates, archived.refused, archived.unproven
+    );
+    println!(
+        "  provenance: corral dataset verify {} --coordinator-key {}",
+        args.out.display(),
+        keys_file.display()
     );
     let reader = corral_dataset::DatasetReader::open(&args.out)
         .with_context(|| format!("while reopening {}", args.out.display()))?;
@@ -303,6 +312,30 @@ pub async fn run(args: UpArgs) -> anyhow::Result<()> {
         bail!("{} role(s) failed: {}", failures.len(), failures.join("; "));
     }
     Ok(())
+}
+
+/// Adds `key` to the keys file beside the dataset `out` (`<out>.coordinator-keys.json`, every
+/// run's coordinator key, each trusted at any time) and returns its path.
+fn record_coordinator_key(out: &Path, key: &corral_wire::auth::Key32) -> anyhow::Result<PathBuf> {
+    use corral_wire::provenance::{KeysFile, TrustedKey};
+    let mut name = out.file_name().unwrap_or_default().to_os_string();
+    name.push(".coordinator-keys.json");
+    let path = out.with_file_name(name);
+    let mut file = match std::fs::read_to_string(&path) {
+        Ok(text) => serde_json::from_str::<KeysFile>(&text)
+            .with_context(|| format!("while reading {}", path.display()))?,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => KeysFile {
+            role: "coordinator".into(),
+            keys: Vec::new(),
+            rotations: Vec::new(),
+        },
+        Err(e) => return Err(e).with_context(|| format!("while reading {}", path.display())),
+    };
+    file.keys.push(TrustedKey::always(*key));
+    let json = serde_json::to_string_pretty(&file)?;
+    corral_bus::keyfile::write_public_file(&path, &format!("{json}\n"))
+        .with_context(|| format!("while writing {}", path.display()))?;
+    Ok(path)
 }
 
 fn print_progress(p: &Progress) {

@@ -119,6 +119,8 @@ pub fn assign(
             ],
             active_sessions: vec![],
             software_version: "bench".into(),
+            worker_key: [0; 32],
+            key_rotation: None,
         });
     }
     let mut open: VecDeque<(String, corral_wire::teleop_to_coordinator::Assignment)> =

@@ -20,11 +20,13 @@ use corral_wire::auth::{
     self, CommitReceipt, Key32, SessionGrant, SignedGrant, SigningKey, hash, hex, random_key,
 };
 use corral_wire::coordinator_to_worker::{OpenSession, SessionLimits};
+use corral_wire::provenance::{KeyRotation, Signed};
 use corral_wire::teleop_to_coordinator::Assignment;
-use corral_wire::worker_to_coordinator::{ArchiverHello, EpisodeReport};
+use corral_wire::worker_to_coordinator::{ArchiverHello, EpisodeReport, WorkerHello};
 use corral_wire::worker_to_teleop::SessionEvent;
 
 use crate::CoordinatorError;
+use crate::worker_keys::{Registered, WorkerKeys};
 
 /// How the coordinator comes to trust an archiver key.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -57,11 +59,22 @@ pub struct Refusals {
     pub reports: u64,
     /// Archiver hellos with a key other than the trusted one.
     pub archiver_hellos: u64,
+    /// Worker hellos with a key the coordinator does not take (another key for a known worker
+    /// without a hand-over signed by its trusted key, or a retired key).
+    pub worker_hellos: u64,
 }
 
 #[derive(Debug)]
 pub(crate) struct Guard {
     key: SigningKey,
+    /// The coordinator key's rotations, oldest first (its history file), sent with every
+    /// `OpenSession` so workers that pinned an older key follow them.
+    rotations: Vec<Signed<KeyRotation>>,
+    /// The worker keys it trusts.
+    workers: WorkerKeys,
+    /// How a worker key registered now is bound (`first-use`, or `tls-hello` when the bus is
+    /// TLS: the hello came on the worker's own key, which only its certificate may use).
+    bound_by: &'static str,
     trust: ArchiverTrust,
     archiver: Option<Key32>,
     grant_ttl_ns: u64,
@@ -81,6 +94,9 @@ pub(crate) struct Granted {
 impl Guard {
     pub(crate) fn new(
         key: SigningKey,
+        rotations: Vec<Signed<KeyRotation>>,
+        workers: WorkerKeys,
+        tls: bool,
         trust: ArchiverTrust,
         grant_ttl_ns: u64,
     ) -> Result<Guard, CoordinatorError> {
@@ -93,6 +109,9 @@ impl Guard {
         };
         Ok(Guard {
             key,
+            rotations,
+            workers,
+            bound_by: if tls { "tls-hello" } else { "first-use" },
             trust,
             archiver,
             grant_ttl_ns,
@@ -111,6 +130,32 @@ impl Guard {
         self.archiver
     }
 
+    /// A worker's hello: takes its key (first use, or a signed hand-over); `Err` is the
+    /// refusal, counted and logged once per worker.
+    pub(crate) fn worker_hello(&mut self, hello: &WorkerHello, now: u64) -> Result<(), String> {
+        match self.workers.register(
+            &hello.worker_id,
+            hello.worker_key,
+            hello.key_rotation.as_ref(),
+            self.bound_by,
+            now,
+        ) {
+            Ok(Registered::Known) => Ok(()),
+            Ok(Registered::New) => {
+                tracing::info!(worker = %hello.worker_id, key = %hex(&hello.worker_key), "trusting a new worker's key on first use");
+                Ok(())
+            }
+            Ok(Registered::Rotated) => {
+                tracing::info!(worker = %hello.worker_id, key = %hex(&hello.worker_key), "worker key rotated");
+                Ok(())
+            }
+            Err(why) => {
+                self.refuse(&hello.worker_id, "worker_hello", &why);
+                Err(why)
+            }
+        }
+    }
+
     pub(crate) fn refusals(&self) -> &Refusals {
         &self.refusals
     }
@@ -119,6 +164,7 @@ impl Guard {
         match kind {
             "event" => self.refusals.events += 1,
             "report" => self.refusals.reports += 1,
+            "worker_hello" => self.refusals.worker_hellos += 1,
             _ => self.refusals.archiver_hellos += 1,
         }
         if self.logged.len() < 10_000 && self.logged.insert((source.to_string(), kind)) {
@@ -162,7 +208,8 @@ impl Guard {
         }
     }
 
-    /// Makes the secrets and the signed grant for `assignment` on its worker.
+    /// Makes the secrets and the signed grant for `assignment` on its worker; `None` when the
+    /// worker has no trusted key (it never said hello with one).
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn grant(
         &mut self,
@@ -172,7 +219,15 @@ impl Guard {
         limits: SessionLimits,
         env_options: String,
         now: u64,
-    ) -> Result<Granted, CoordinatorError> {
+    ) -> Result<Option<Granted>, CoordinatorError> {
+        let Some(worker_key) = self.workers.current(&assignment.worker_id) else {
+            return Ok(None);
+        };
+        let signing = |e: auth::AuthError| CoordinatorError::Config(format!("cannot sign: {e}"));
+        let worker_keys = self
+            .key
+            .sign_statement(self.workers.list(Some(&assignment.worker_id), now))
+            .map_err(signing)?;
         let random = |e: getrandom::Error| CoordinatorError::Random(e.to_string());
         let capability = random_key().map_err(random)?;
         let event_key = random_key().map_err(random)?;
@@ -192,6 +247,7 @@ impl Guard {
             capability_hash: hash(&capability),
             event_key_hash: hash(&event_key),
             archiver_key: self.archiver.unwrap_or([0; 32]),
+            worker_key,
             issued_at_ns: now,
             expires_at_ns: now.saturating_add(self.grant_ttl_ns),
         };
@@ -218,8 +274,10 @@ impl Guard {
             env_options,
             grant,
             event_key,
+            worker_keys,
+            coordinator_rotations: self.rotations.clone(),
         };
-        Ok(Granted { open })
+        Ok(Some(Granted { open }))
     }
 
     /// The worker did not open it after all.

@@ -51,6 +51,7 @@ mod registry;
 mod registry_file;
 mod state;
 mod store;
+pub mod worker_keys;
 
 #[doc(hidden)]
 pub mod bench;
@@ -155,6 +156,34 @@ impl CoordinatorConfig {
             self.state_path
                 .as_ref()
                 .map(|p| p.with_file_name("coordinator.key"))
+        })
+    }
+
+    /// The file of the worker keys the coordinator trusts: `worker-keys.json` beside its key
+    /// file; `None` (memory only) when it has no key file.
+    pub fn worker_keys_file(&self) -> Option<PathBuf> {
+        self.key_file()
+            .map(|k| k.with_file_name(worker_keys::WORKER_KEYS_FILE))
+    }
+
+    /// The rotations of the coordinator key, oldest first, from the key file's history (none
+    /// for a key given in the configuration or never rotated).
+    pub fn key_rotations(
+        &self,
+        key: &corral_wire::auth::SigningKey,
+    ) -> Result<
+        Vec<corral_wire::provenance::Signed<corral_wire::provenance::KeyRotation>>,
+        CoordinatorError,
+    > {
+        if self.signing_key.is_some() {
+            return Ok(Vec::new());
+        }
+        let Some(path) = self.key_file() else {
+            return Ok(Vec::new());
+        };
+        let history = corral_bus::keyfile::load_history(&path, "coordinator", key.public())?;
+        history.decoded_rotations().map_err(|e| {
+            CoordinatorError::Config(format!("key history of {}: {e}", path.display()))
         })
     }
 
@@ -316,8 +345,13 @@ pub async fn run(
         config.state_path.as_deref(),
         clock.now_ns(),
     )?;
+    let signing_key = config.resolve_signing_key()?;
+    let rotations = config.key_rotations(&signing_key)?;
     let mut guard = guard::Guard::new(
-        config.resolve_signing_key()?,
+        signing_key,
+        rotations,
+        worker_keys::WorkerKeys::open(config.worker_keys_file())?,
+        config.bus.tls.is_some(),
         config.archiver_trust.clone(),
         u64::try_from(config.grant_ttl.as_nanos()).unwrap_or(u64::MAX),
     )?;
@@ -326,7 +360,7 @@ pub async fn run(
     let archivers = bus.queryable(keys::COORDINATOR_ARCHIVER, 8).await?;
     let joins = bus.queryable(keys::COORDINATOR_JOINS, 64).await?;
     let own_statuses = bus.queryable(keys::COORDINATOR_STATUSES, 16).await?;
-    let hellos = bus.queryable(keys::COORDINATOR_WORKER, 64).await?;
+    let hellos = bus.queryable(keys::COORDINATOR_WORKERS, 64).await?;
     let reports = bus.queryable(keys::COORDINATOR_EPISODE, 256).await?;
     let statuses = bus.queryable(keys::COORDINATOR_STATUS, 16).await?;
     let mut events = bus.subscribe_queue(keys::ALL_SESSION_EVENTS, 1024).await?;
@@ -373,13 +407,19 @@ pub async fn run(
             }
             Some(request) = hellos.recv() => {
                 let reply = match &request.message {
-                    Message::WorkerHello(hello) if keys::is_valid_id(&hello.worker_id) => {
-                        tracing::info!(worker = %hello.worker_id, capacity = hello.capacity, "worker joined");
-                        for session_id in state.worker_hello(hello) {
-                            close_on_worker(&bus, &hello.worker_id, session_id, "the coordinator restarted; join again");
+                    Message::WorkerHello(hello) if keys::last_chunk(request.key()) != hello.worker_id => Message::Refused {
+                        reason: format!("the hello of `{}` must be sent on {}", hello.worker_id, keys::coordinator_worker(&hello.worker_id)),
+                    },
+                    Message::WorkerHello(hello) if keys::is_valid_id(&hello.worker_id) => match guard.worker_hello(hello, clock.now_ns()) {
+                        Err(reason) => Message::Refused { reason },
+                        Ok(()) => {
+                            tracing::info!(worker = %hello.worker_id, capacity = hello.capacity, "worker joined");
+                            for session_id in state.worker_hello(hello) {
+                                close_on_worker(&bus, &hello.worker_id, session_id, "the coordinator restarted; join again");
+                            }
+                            Message::Ack
                         }
-                        Message::Ack
-                    }
+                    },
                     Message::WorkerHello(hello) => Message::Refused { reason: format!("invalid worker id `{}`", hello.worker_id) },
                     other => Message::Refused { reason: format!("worker hello does not accept {}", other.kind()) },
                 };
@@ -628,16 +668,20 @@ async fn open_on_workers(
 ) -> Result<Option<corral_wire::teleop_to_coordinator::Assignment>, CoordinatorError> {
     for worker_id in &p.workers {
         // The plan line's simulator options (randomisation, cameras).
-        let granted = guard.grant(
+        let Some(granted) = guard.grant(
             &state.assignment(p, worker_id),
             &p.proficiency,
             p.seed_base,
             p.limits,
             state.env_options(p.row),
             clock.now_ns(),
-        )?;
+        )?
+        else {
+            tracing::warn!(worker = %worker_id, "no trusted key for the worker; not granting it a session");
+            continue;
+        };
         let assignment = granted.open.assignment.clone();
-        let open = Message::OpenSession(granted.open);
+        let open = Message::OpenSession(Box::new(granted.open));
         match bus
             .query(&keys::worker_control(worker_id), &open, OPEN_TIMEOUT)
             .await

@@ -1088,6 +1088,8 @@ mod tests {
             embodiments: vec!["pendulum".into(), "cartpole".into()],
             active_sessions: vec![],
             software_version: "test".into(),
+            worker_key: [0; 32],
+            key_rotation: None,
         }
     }
 

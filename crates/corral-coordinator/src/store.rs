@@ -151,6 +151,18 @@ impl Store {
                 source,
             }
         };
+        if let Some(dir) = path
+            .and_then(Path::parent)
+            .filter(|d| !d.as_os_str().is_empty())
+        {
+            // A fresh deployment names a state directory that does not exist yet.
+            std::fs::create_dir_all(dir).map_err(|e| {
+                CoordinatorError::Config(format!(
+                    "cannot create the state directory {}: {e}",
+                    dir.display()
+                ))
+            })?;
+        }
         let conn = match path {
             Some(p) => Connection::open(p).map_err(fail("opening the database"))?,
             None => Connection::open_in_memory().map_err(fail("opening the database"))?,

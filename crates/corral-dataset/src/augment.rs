@@ -39,6 +39,7 @@ use corral_wire::worker_to_archiver::EpisodeRecord;
 use serde::Serialize;
 
 use crate::DatasetError;
+use crate::hash::content_hash;
 use crate::layout::{png_to_raw_rgb8, raw_rgb8_to_png};
 use crate::merge::{Progress, copy_episode, prepare_output};
 use crate::reader::{DatasetReader, EpisodeEntry};
@@ -632,7 +633,7 @@ impl Rng {
 }
 
 /// What [`augment_dataset`] is asked to do.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct AugmentRequest {
     /// Transforms applied to every copy, in order.
     pub transforms: Vec<Transform>,
@@ -643,6 +644,10 @@ pub struct AugmentRequest {
     pub seed: u64,
     /// Copy the source episodes into the output too (unchanged, with their tags).
     pub keep_originals: bool,
+    /// The site key that signs each copy's derivation record (the `derivation` tag,
+    /// `docs/dataset-format.md` §11). `None`: copies carry no derivation record and
+    /// `corral dataset verify` reports them unsigned.
+    pub signer: Option<corral_wire::auth::SigningKey>,
 }
 
 /// One augmented episode written.
@@ -707,6 +712,7 @@ pub fn augment_dataset(
         copies,
         seed,
         keep_originals,
+        signer: None,
     };
     augment_dataset_with(src, dst, &request, WriterOptions::default(), &mut |_| {})
 }
@@ -795,10 +801,23 @@ pub fn augment_dataset_with(
                     augmentation: augmentation.clone(),
                     seed,
                 };
+                let derivation = match &request.signer {
+                    Some(key) => Some(derivation_tag(
+                        key,
+                        &copy,
+                        entry,
+                        reader.raw_tags(id),
+                        &augmentation,
+                        seed,
+                    )?),
+                    None => None,
+                };
                 let tags = CommitTags {
                     validation: validation.clone(),
                     source: Some(provenance.to_tag()),
                     stats: None,
+                    provenance: None,
+                    derivation,
                 };
                 if writer.commit_with(&copy, &tags)? == CommitOutcome::Written {
                     summary.quarantined += u64::from(validation.is_quarantined());
@@ -819,6 +838,40 @@ pub fn augment_dataset_with(
     summary.episodes = written.episodes;
     summary.bytes = written.bytes;
     Ok(summary)
+}
+
+/// The signed derivation record of `copy`, made from `parent` by `augmentation` with `seed`,
+/// carrying the parent's own provenance tag.
+fn derivation_tag(
+    key: &corral_wire::auth::SigningKey,
+    copy: &EpisodeRecord,
+    parent: &EpisodeEntry<'_>,
+    parent_tags: Option<&std::collections::BTreeMap<String, String>>,
+    augmentation: &str,
+    seed: u64,
+) -> Result<String, DatasetError> {
+    use crate::provenance::{DerivationRecord, PROVENANCE_TAG};
+    let key32 = |hex: &str| corral_wire::auth::parse_key(hex).unwrap_or([0; 32]);
+    let record = key
+        .sign_statement(corral_wire::provenance::Derivation {
+            episode_id: copy.meta.episode_id.clone(),
+            content_hash: key32(&content_hash(copy)),
+            parent_episode_id: parent.meta.episode_id.clone(),
+            parent_content_hash: key32(parent.content_hash),
+            transform: augmentation.to_owned(),
+            seed,
+            tool: format!("corral augment {}", corral_wire::SOFTWARE_VERSION),
+            at_ns: corral_wire::unix_now_ns(),
+        })
+        .map_err(|e| DatasetError::Augmentation {
+            spec: augmentation.to_owned(),
+            reason: format!("cannot sign the derivation record: {e}"),
+        })?;
+    Ok(DerivationRecord {
+        record,
+        parent_provenance: parent_tags.and_then(|t| t.get(PROVENANCE_TAG)).cloned(),
+    }
+    .to_tag())
 }
 
 #[cfg(test)]

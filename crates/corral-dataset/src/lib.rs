@@ -110,6 +110,7 @@ mod info;
 pub mod layout;
 mod manifest;
 pub mod merge;
+pub mod provenance;
 mod reader;
 pub mod recover;
 mod shard;

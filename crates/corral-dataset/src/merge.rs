@@ -24,6 +24,7 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use crate::manifest::{Manifest, shard_file_name, sync_dir};
+use crate::provenance::{DERIVATION_TAG, PROVENANCE_TAG};
 use crate::reader::DatasetReader;
 use crate::stats::EpisodeStats;
 use crate::writer::{CommitOutcome, CommitTags, DatasetWriter, WriterOptions};
@@ -123,6 +124,9 @@ pub(crate) fn copy_episode(
             .unwrap_or_default(),
         source: raw.and_then(|t| t.get("source")).cloned(),
         stats,
+        // Kept byte for byte: they are signed statements about the episode as recorded.
+        provenance: raw.and_then(|t| t.get(PROVENANCE_TAG)).cloned(),
+        derivation: raw.and_then(|t| t.get(DERIVATION_TAG)).cloned(),
     };
     if let Some((to, source)) = rename {
         record.meta.episode_id = to.to_owned();

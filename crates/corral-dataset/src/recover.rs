@@ -154,6 +154,8 @@ pub fn recover(
                                 .raw_tags
                                 .get("stats")
                                 .and_then(|s| EpisodeStats::from_tag(s).ok()),
+                            provenance: ep.raw_tags.get(crate::provenance::PROVENANCE_TAG).cloned(),
+                            derivation: ep.raw_tags.get(crate::provenance::DERIVATION_TAG).cloned(),
                         };
                         w.commit_with(&record, &tags)?;
                     }

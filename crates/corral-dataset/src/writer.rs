@@ -126,6 +126,12 @@ pub struct CommitTags {
     pub source: Option<String>,
     /// Precomputed statistics of the episode's steps (the `stats` tag); `None` computes them.
     pub stats: Option<EpisodeStats>,
+    /// Where a collected episode came from (the `provenance` tag, JSON of
+    /// [`crate::provenance::Provenance`]); `None` for no tag.
+    pub provenance: Option<String>,
+    /// How a derived episode was made (the `derivation` tag, JSON of
+    /// [`crate::provenance::DerivationRecord`]); `None` for no tag.
+    pub derivation: Option<String>,
 }
 
 /// Returned by [`DatasetWriter::finish`].
@@ -618,6 +624,18 @@ fn extra_tags(episode: &EpisodeRecord, tags: &CommitTags) -> BTreeMap<String, St
     }
     if let Some(source) = &tags.source {
         extra.insert("source".to_owned(), source.clone());
+    }
+    if let Some(provenance) = &tags.provenance {
+        extra.insert(
+            crate::provenance::PROVENANCE_TAG.to_owned(),
+            provenance.clone(),
+        );
+    }
+    if let Some(derivation) = &tags.derivation {
+        extra.insert(
+            crate::provenance::DERIVATION_TAG.to_owned(),
+            derivation.clone(),
+        );
     }
     let stats = match &tags.stats {
         Some(s) => s.to_tag(),

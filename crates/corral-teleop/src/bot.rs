@@ -245,6 +245,12 @@ async fn drive_one_session(
                 tracing::info!(session = %sid, reason = %reason, "no more episodes in this session");
                 break;
             }
+            // The worker closed the session just before (a coordinator that restarted asked it
+            // to, or its limit): its SessionClosed or Reassigned event is on its way.
+            Err(TeleopError::Protocol(reason)) if reason.contains("the session is closed") => {
+                tracing::info!(session = %sid, reason = %reason, "session closed before StartEpisode");
+                return after_silence(&mut sb.events, config.reply_timeout).await;
+            }
             // No answer: the worker died (the coordinator moves us; its Reassigned event is
             // on its way) or closed the session meanwhile.
             Err(TeleopError::Bus(e)) => {

@@ -5,6 +5,7 @@
 use corral_wire::Message;
 use corral_wire::auth::{self, EmbeddedKeys, SessionGrant, SigningKey, hash};
 use corral_wire::coordinator_to_worker::{OpenSession, SessionLimits};
+use corral_wire::provenance::{WorkerKey, WorkerKeyList};
 use corral_wire::teleop_to_coordinator::Assignment;
 use corral_wire::teleop_to_worker::{Action, ActionPayload, ControlCommand, SessionControl};
 
@@ -36,9 +37,13 @@ pub fn open_session(
         capability_hash: hash(&assignment.capability),
         event_key_hash: hash(&event_key),
         archiver_key: keys.archiver.public(),
+        worker_key: keys.worker(&assignment.worker_id).public(),
         issued_at_ns: now,
         expires_at_ns: now + 60_000_000_000,
     };
+    let worker_keys = signer
+        .sign_statement(worker_keys(keys, &assignment.worker_id))
+        .unwrap();
     OpenSession {
         assignment,
         proficiency: "better".into(),
@@ -47,6 +52,23 @@ pub fn open_session(
         env_options: String::new(),
         grant: signer.sign_grant(grant).unwrap(),
         event_key,
+        worker_keys,
+        coordinator_rotations: Vec::new(),
+    }
+}
+
+/// The coordinator's list of `worker_id`'s keys in a stack of `keys`: its one key, trusted
+/// from the epoch on.
+pub fn worker_keys(keys: &EmbeddedKeys, worker_id: &str) -> WorkerKeyList {
+    WorkerKeyList {
+        issued_at_ns: corral_wire::unix_now_ns(),
+        keys: vec![WorkerKey {
+            worker_id: worker_id.to_owned(),
+            key: keys.worker(worker_id).public(),
+            valid_from_ns: 0,
+            valid_until_ns: None,
+            bound_by: "first-use".into(),
+        }],
     }
 }
 
@@ -102,10 +124,12 @@ pub fn action(a: &Assignment, episode_id: &str, seq: u64, payload: ActionPayload
 pub fn receipt(
     key: &SigningKey,
     meta: &corral_wire::record::EpisodeMeta,
+    content_hash: auth::Key32,
     quarantined: bool,
 ) -> auth::SignedReceipt {
     key.sign_receipt(auth::CommitReceipt::of(
         meta,
+        content_hash,
         quarantined,
         corral_wire::unix_now_ns(),
     ))

@@ -58,11 +58,11 @@ pub const MAC_LEN: usize = 32;
 pub const MAX_SEQ_JUMP: u64 = 1 << 20;
 
 /// Prefix of the bytes a grant signature covers.
-pub const GRANT_DOMAIN: &[u8] = b"corral/v2 session grant\n";
+pub const GRANT_DOMAIN: &[u8] = b"corral/v3 session grant\n";
 /// Prefix of the bytes a receipt signature covers.
-pub const RECEIPT_DOMAIN: &[u8] = b"corral/v2 commit receipt\n";
+pub const RECEIPT_DOMAIN: &[u8] = b"corral/v3 commit receipt\n";
 /// Prefix of the keyed hash that seals a replacement session's capability.
-pub const REASSIGN_DOMAIN: &[u8] = b"corral/v2 reassigned capability\n";
+pub const REASSIGN_DOMAIN: &[u8] = b"corral/v3 reassigned capability\n";
 
 /// Why an authenticated message or a signature was refused.
 #[derive(Debug, PartialEq, thiserror::Error)]
@@ -128,6 +128,9 @@ pub struct SessionGrant {
     pub event_key_hash: Key32,
     /// The archiver key whose receipts count for this session (all zero: none known).
     pub archiver_key: Key32,
+    /// The worker's Ed25519 key, as the coordinator trusts it: the worker signs each episode's
+    /// statement with it ([`crate::provenance::EpisodeStatement`]).
+    pub worker_key: Key32,
     /// Coordinator wall clock at signing, ns since the Unix epoch.
     pub issued_at_ns: u64,
     /// A worker opens the session only before this (ns since the Unix epoch).
@@ -182,6 +185,8 @@ pub struct CommitReceipt {
     pub success: bool,
     /// Number of steps.
     pub length: u32,
+    /// BLAKE3 content hash of the episode as committed (dataset-format.md §5).
+    pub content_hash: Key32,
     /// Committed in quarantine (failed the gate; not counted).
     pub quarantined: bool,
     /// Archiver wall clock, ns since the Unix epoch.
@@ -189,8 +194,13 @@ pub struct CommitReceipt {
 }
 
 impl CommitReceipt {
-    /// The receipt for an episode with these tags, stamped `at_ns`.
-    pub fn of(meta: &crate::record::EpisodeMeta, quarantined: bool, at_ns: u64) -> CommitReceipt {
+    /// The receipt for an episode with these tags and content hash, stamped `at_ns`.
+    pub fn of(
+        meta: &crate::record::EpisodeMeta,
+        content_hash: Key32,
+        quarantined: bool,
+        at_ns: u64,
+    ) -> CommitReceipt {
         CommitReceipt {
             episode_id: meta.episode_id.clone(),
             session_id: meta.session_id.clone(),
@@ -200,6 +210,7 @@ impl CommitReceipt {
             outcome: meta.outcome,
             success: meta.success,
             length: meta.length,
+            content_hash,
             quarantined,
             at_ns,
         }
@@ -282,6 +293,19 @@ impl SigningKey {
         })
     }
 
+    /// Signs a provenance statement ([`crate::provenance`]).
+    pub fn sign_statement<T: crate::provenance::Statement>(
+        &self,
+        value: T,
+    ) -> Result<crate::provenance::Signed<T>, AuthError> {
+        let signature = self.sign(T::DOMAIN, &value)?;
+        Ok(crate::provenance::Signed {
+            value,
+            signer: self.public(),
+            signature,
+        })
+    }
+
     fn sign<T: Serialize>(&self, domain: &[u8], value: &T) -> Result<Vec<u8>, AuthError> {
         use ed25519_dalek::Signer;
         let bytes = signed_bytes(domain, value)?;
@@ -291,22 +315,31 @@ impl SigningKey {
 
 /// The keys of a whole system run in one process (`corral up`, benchmarks, tests): fresh
 /// coordinator and archiver keys, which each role then pins exactly
-/// (`CoordinatorConfig::embedded`, `WorkerConfig::embedded`, `ArchiverConfig::embedded`).
+/// (`CoordinatorConfig::embedded`, `WorkerConfig::embedded`, `ArchiverConfig::embedded`), and
+/// one key per worker id ([`EmbeddedKeys::worker`]).
 #[derive(Debug, Clone)]
 pub struct EmbeddedKeys {
     /// Signs session grants.
     pub coordinator: SigningKey,
     /// Signs commit receipts.
     pub archiver: SigningKey,
+    /// Secret from which each worker's key is derived.
+    worker_seed: Key32,
 }
 
 impl EmbeddedKeys {
-    /// Two fresh keys.
+    /// Fresh keys.
     pub fn generate() -> Result<EmbeddedKeys, getrandom::Error> {
         Ok(EmbeddedKeys {
             coordinator: SigningKey::generate()?,
             archiver: SigningKey::generate()?,
+            worker_seed: random_key()?,
         })
+    }
+
+    /// The signing key of worker `worker_id` in this process (the same for the same id).
+    pub fn worker(&self, worker_id: &str) -> SigningKey {
+        SigningKey::from_seed(blake3::keyed_hash(&self.worker_seed, worker_id.as_bytes()).into())
     }
 }
 
@@ -334,7 +367,7 @@ pub fn signed_bytes<T: Serialize>(domain: &[u8], value: &T) -> Result<Vec<u8>, A
     Ok(out)
 }
 
-fn verify_signature<T: Serialize>(
+pub(crate) fn verify_signature<T: Serialize>(
     signer: &Key32,
     domain: &[u8],
     value: &T,
@@ -443,15 +476,19 @@ pub fn hex(bytes: &[u8]) -> String {
 
 /// Parses 64 hex digits into a key.
 pub fn parse_key(text: &str) -> Option<Key32> {
+    parse_hex(text)?.try_into().ok()
+}
+
+/// Parses an even number of hex digits (either case; surrounding whitespace ignored).
+pub fn parse_hex(text: &str) -> Option<Vec<u8>> {
     let text = text.trim();
-    if text.len() != 64 || !text.is_ascii() {
+    if !text.len().is_multiple_of(2) || !text.is_ascii() {
         return None;
     }
-    let mut out = [0u8; 32];
-    for (i, o) in out.iter_mut().enumerate() {
-        *o = u8::from_str_radix(&text[2 * i..2 * i + 2], 16).ok()?;
-    }
-    Some(out)
+    (0..text.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(&text[i..i + 2], 16).ok())
+        .collect()
 }
 
 #[cfg(test)]
@@ -533,6 +570,7 @@ mod tests {
             capability_hash: hash(&[1; 32]),
             event_key_hash: hash(&[2; 32]),
             archiver_key: [0; 32],
+            worker_key: [3; 32],
             issued_at_ns: 1,
             expires_at_ns: 2,
         }

@@ -7,12 +7,12 @@ use crate::coordinator_to_client::Status;
 use crate::coordinator_to_worker::{CloseSession, OpenSession, OpenSessionReply};
 use crate::teleop_to_coordinator::{Join, JoinReply};
 use crate::teleop_to_worker::{Action, SessionControl};
-use crate::worker_to_archiver::{CommitReply, EpisodeRecord};
+use crate::worker_to_archiver::{CommitReply, EpisodeRecord, SignedEpisode};
 use crate::worker_to_coordinator::{ArchiverHello, EpisodeReport, WorkerHello};
 use crate::worker_to_teleop::{Observation, SessionEvent};
 
 /// Version of the framing and of every message layout. Bumped on any incompatible change.
-pub const PROTOCOL_VERSION: u16 = 2;
+pub const PROTOCOL_VERSION: u16 = 3;
 
 /// Largest message accepted or produced, in bytes (256 MiB). Whole episodes with camera frames
 /// travel as one message; anything larger is refused before decoding allocates anything.
@@ -37,7 +37,7 @@ pub enum Message {
     /// Worker → coordinator query, `corral/v1/coordinator/worker`. Variant 6.
     WorkerHello(WorkerHello),
     /// Coordinator → worker query, `corral/v1/worker/{worker}/control`. Variant 7.
-    OpenSession(OpenSession),
+    OpenSession(Box<OpenSession>),
     /// Worker's reply to [`Message::OpenSession`]. Variant 8.
     OpenSessionReply(OpenSessionReply),
     /// Coordinator → worker query, `corral/v1/worker/{worker}/control`. Variant 9.
@@ -47,7 +47,7 @@ pub enum Message {
     /// Archiver's reply to [`Message::EpisodeRecord`]. Variant 11.
     CommitReply(CommitReply),
     /// Worker → coordinator query, `corral/v1/coordinator/episode`. Variant 12.
-    EpisodeReport(EpisodeReport),
+    EpisodeReport(Box<EpisodeReport>),
     /// Generic positive reply to a query that carries no data. Variant 13.
     Ack,
     /// Generic negative reply: the query was understood but refused. Variant 14.
@@ -61,6 +61,9 @@ pub enum Message {
     Status(Box<Status>),
     /// Archiver → coordinator query, `corral/v1/coordinator/archiver`. Variant 17.
     ArchiverHello(ArchiverHello),
+    /// Worker → archiver query, `corral/v1/archiver/commit`: an episode with the worker's
+    /// signed statement about it. Variant 18.
+    SignedEpisode(Box<SignedEpisode>),
 }
 
 impl Message {
@@ -85,6 +88,7 @@ impl Message {
             Message::StatusRequest => "StatusRequest",
             Message::Status(_) => "Status",
             Message::ArchiverHello(_) => "ArchiverHello",
+            Message::SignedEpisode(_) => "SignedEpisode",
         }
     }
 }
@@ -116,6 +120,37 @@ pub fn encode(message: &Message) -> Result<Vec<u8>, WireError> {
     Ok(out)
 }
 
+/// The encoding of one value in the layout of section 3 of `docs/protocol.md`, without the
+/// version header or a message tag (what signatures cover after their domain string, and what
+/// the dataset's provenance tags store).
+pub fn encode_value<T: Serialize>(value: &T) -> Result<Vec<u8>, WireError> {
+    let mut out = Vec::new();
+    bincode::serde::encode_into_std_write(value, &mut out, config::<MAX_MESSAGE_BYTES>()).map_err(
+        |e| WireError::Encode {
+            detail: e.to_string(),
+        },
+    )?;
+    Ok(out)
+}
+
+/// Parses what [`encode_value`] wrote; trailing bytes are an error.
+pub fn decode_value<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<T, WireError> {
+    if bytes.len() > MAX_MESSAGE_BYTES {
+        return Err(WireError::Oversize {
+            len: bytes.len(),
+            limit: MAX_MESSAGE_BYTES,
+        });
+    }
+    let (value, used) = decode_body::<T>(bytes).map_err(map_decode)?;
+    if used != bytes.len() {
+        return Err(WireError::TrailingBytes {
+            used,
+            extra: bytes.len() - used,
+        });
+    }
+    Ok(value)
+}
+
 /// Parses one framed message. Rejects oversize input, unknown versions, truncated bodies and
 /// trailing bytes; never panics, whatever the bytes.
 pub fn decode(bytes: &[u8]) -> Result<Message, WireError> {
@@ -135,7 +170,7 @@ pub fn decode(bytes: &[u8]) -> Result<Message, WireError> {
             supported: PROTOCOL_VERSION,
         });
     }
-    let (message, used) = decode_body(body).map_err(map_decode)?;
+    let (message, used) = decode_body::<Message>(body).map_err(map_decode)?;
     if used != body.len() {
         return Err(WireError::TrailingBytes {
             used: used + 2,
@@ -154,26 +189,28 @@ pub fn decode(bytes: &[u8]) -> Result<Message, WireError> {
 /// ahead), so a valid body claims exactly `body.len()` bytes and any limit at or above that
 /// accepts it. The limit is a const generic, hence buckets: a forged length allocates at most
 /// `max(64 KiB, 16 × input length)`.
-fn decode_body(body: &[u8]) -> Result<(Message, usize), bincode::error::DecodeError> {
+fn decode_body<T: serde::de::DeserializeOwned>(
+    body: &[u8],
+) -> Result<(T, usize), bincode::error::DecodeError> {
     const KIB_64: usize = 64 * 1024;
     const MIB_1: usize = 1024 * 1024;
     const MIB_16: usize = 16 * 1024 * 1024;
     let len = body.len();
     if len <= KIB_64 {
-        decode_limited::<KIB_64>(body)
+        decode_limited::<T, KIB_64>(body)
     } else if len <= MIB_1 {
-        decode_limited::<MIB_1>(body)
+        decode_limited::<T, MIB_1>(body)
     } else if len <= MIB_16 {
-        decode_limited::<MIB_16>(body)
+        decode_limited::<T, MIB_16>(body)
     } else {
-        decode_limited::<MAX_MESSAGE_BYTES>(body)
+        decode_limited::<T, MAX_MESSAGE_BYTES>(body)
     }
 }
 
-fn decode_limited<const LIMIT: usize>(
+fn decode_limited<T: serde::de::DeserializeOwned, const LIMIT: usize>(
     body: &[u8],
-) -> Result<(Message, usize), bincode::error::DecodeError> {
-    bincode::serde::decode_from_slice::<Message, _>(body, config::<LIMIT>())
+) -> Result<(T, usize), bincode::error::DecodeError> {
+    bincode::serde::decode_from_slice::<T, _>(body, config::<LIMIT>())
 }
 
 /// Maps bincode's decode errors onto the protocol's. The contract: a strict prefix of a valid
@@ -203,6 +240,7 @@ mod tests {
     //! over generated messages live in the `it` integration test binary.
 
     use super::*;
+    use crate::provenance::Statement as _;
     use crate::record::{ActionKind, ActionSpace, CameraImage, EpisodeOutcome, GripperState};
     use crate::record::{ImageEncoding, Pose, RobotState};
     use crate::teleop_to_coordinator::Assignment;
@@ -330,8 +368,74 @@ mod tests {
                 capability_hash: hash(&CAPABILITY),
                 event_key_hash: hash(&EVENT_KEY),
                 archiver_key: crate::auth::SigningKey::from_seed([2; 32]).public(),
+                worker_key: worker_key().public(),
                 issued_at_ns: 1_700_000_000_000_000_000,
                 expires_at_ns: 1_700_000_060_000_000_000,
+            })
+            .unwrap()
+    }
+
+    /// The document's worker key (of `w1`): the Ed25519 key of the seed 32 × 0x03.
+    fn worker_key() -> crate::auth::SigningKey {
+        crate::auth::SigningKey::from_seed([3; 32])
+    }
+
+    /// The document's list of `w1`'s keys, signed by the coordinator key.
+    fn worker_keys() -> crate::provenance::Signed<crate::provenance::WorkerKeyList> {
+        coordinator_key()
+            .sign_statement(crate::provenance::WorkerKeyList {
+                issued_at_ns: 1_700_000_000_000_000_000,
+                keys: vec![crate::provenance::WorkerKey {
+                    worker_id: "w1".into(),
+                    key: worker_key().public(),
+                    valid_from_ns: 1_690_000_000_000_000_000,
+                    valid_until_ns: None,
+                    bound_by: "first-use".into(),
+                }],
+            })
+            .unwrap()
+    }
+
+    /// The document's statement about episode `s1-e000` (content hash 32 × 0x5a).
+    fn statement() -> crate::provenance::Signed<crate::provenance::EpisodeStatement> {
+        worker_key()
+            .sign_statement(crate::provenance::EpisodeStatement {
+                episode_id: "s1-e000".into(),
+                episode_index: 0,
+                worker_id: "w1".into(),
+                content_hash: [0x5a; 32],
+                grant: grant(),
+                signed_at_ns: 1_700_000_100_000_000_000,
+            })
+            .unwrap()
+    }
+
+    /// The archiver's receipt for it (archiver key: seed 32 × 0x02).
+    fn receipt() -> crate::auth::SignedReceipt {
+        crate::auth::SigningKey::from_seed([2; 32])
+            .sign_receipt(crate::auth::CommitReceipt {
+                episode_id: "s1-e000".into(),
+                session_id: "s1".into(),
+                operator_id: "alice".into(),
+                task_id: "pendulum-swingup".into(),
+                embodiment: "pendulum".into(),
+                outcome: EpisodeOutcome::Success,
+                success: true,
+                length: 120,
+                content_hash: [0x5a; 32],
+                quarantined: false,
+                at_ns: 1_700_000_100_500_000_000,
+            })
+            .unwrap()
+    }
+
+    /// The coordinator key handing over to its successor (seed 32 × 0x04).
+    fn rotation() -> crate::provenance::Signed<crate::provenance::KeyRotation> {
+        coordinator_key()
+            .sign_statement(crate::provenance::KeyRotation {
+                old: coordinator_key().public(),
+                new: crate::auth::SigningKey::from_seed([4; 32]).public(),
+                at_ns: 1_710_000_000_000_000_000,
             })
             .unwrap()
     }
@@ -554,7 +658,7 @@ mod tests {
             ),
             (
                 "open-session",
-                Message::OpenSession(crate::coordinator_to_worker::OpenSession {
+                Message::OpenSession(Box::new(crate::coordinator_to_worker::OpenSession {
                     assignment: assignment.clone(),
                     proficiency: "better".into(),
                     seed_base: 1000,
@@ -562,7 +666,9 @@ mod tests {
                     env_options: String::new(),
                     grant: grant(),
                     event_key: EVENT_KEY,
-                }),
+                    worker_keys: worker_keys(),
+                    coordinator_rotations: vec![],
+                })),
             ),
             (
                 "archiver-hello",
@@ -591,6 +697,45 @@ mod tests {
             ),
             ("grant-signature", g.signature.clone()),
             ("coordinator-public-key", g.signer.to_vec()),
+            ("worker-public-key", worker_key().public().to_vec()),
+            (
+                "archiver-public-key",
+                crate::auth::SigningKey::from_seed([2; 32])
+                    .public()
+                    .to_vec(),
+            ),
+            (
+                "worker-keys-signed-bytes",
+                crate::auth::signed_bytes(
+                    crate::provenance::WorkerKeyList::DOMAIN,
+                    &worker_keys().value,
+                )
+                .unwrap(),
+            ),
+            ("worker-keys-signature", worker_keys().signature),
+            (
+                "statement-signed-bytes",
+                crate::auth::signed_bytes(
+                    crate::provenance::EpisodeStatement::DOMAIN,
+                    &statement().value,
+                )
+                .unwrap(),
+            ),
+            ("statement-signature", statement().signature),
+            (
+                "receipt-signed-bytes",
+                crate::auth::signed_bytes(crate::auth::RECEIPT_DOMAIN, &receipt().receipt).unwrap(),
+            ),
+            ("receipt-signature", receipt().signature),
+            (
+                "rotation-signed-bytes",
+                crate::auth::signed_bytes(
+                    crate::provenance::KeyRotation::DOMAIN,
+                    &rotation().value,
+                )
+                .unwrap(),
+            ),
+            ("rotation-signature", rotation().signature),
         ]
     }
 
@@ -648,6 +793,69 @@ mod tests {
     }
 
     #[test]
+    fn a_signed_episode_framed_from_its_record_frame_is_its_encoding() {
+        use crate::worker_to_archiver::SignedEpisode;
+        let record = Box::new(crate::worker_to_archiver::EpisodeRecord {
+            meta: crate::record::EpisodeMeta {
+                episode_id: "s1-e000".into(),
+                task_id: "pendulum-swingup".into(),
+                operator_id: "alice".into(),
+                proficiency: "better".into(),
+                embodiment: "pendulum".into(),
+                instruction: "swing up".into(),
+                control_rate_hz: 50.0,
+                seed: 1000,
+                success: true,
+                outcome: EpisodeOutcome::Success,
+                length: 0,
+                started_at_ns: 1,
+                ended_at_ns: 2,
+                session_id: "s1".into(),
+                worker_id: "w1".into(),
+                software_version: "0.1.0".into(),
+                joint_names: vec!["hinge".into()],
+                action_space: ActionSpace {
+                    kind: ActionKind::JointEfforts,
+                    low: vec![-2.0],
+                    high: vec![2.0],
+                    names: vec!["hinge".into()],
+                },
+                env_config: String::new(),
+                lockstep: false,
+            },
+            steps: vec![],
+        });
+        let signed = SignedEpisode::sign(
+            (*record).clone(),
+            0,
+            grant(),
+            &worker_key(),
+            worker_keys(),
+            vec![rotation()],
+            7,
+        )
+        .unwrap();
+        let frame = SignedEpisode::frame(
+            encode(&Message::EpisodeRecord(record)).unwrap(),
+            |hash| {
+                assert_eq!(hash, signed.statement.value.content_hash);
+                Ok(signed.statement.clone())
+            },
+            &signed.worker_keys,
+            &signed.coordinator_rotations,
+        )
+        .unwrap();
+        assert_eq!(
+            frame,
+            encode(&Message::SignedEpisode(Box::new(signed.clone()))).unwrap()
+        );
+        assert_eq!(
+            decode(&frame).unwrap(),
+            Message::SignedEpisode(Box::new(signed))
+        );
+    }
+
+    #[test]
     fn short_input_is_missing_header() {
         assert_eq!(decode(&[]), Err(WireError::MissingHeader { len: 0 }));
         assert_eq!(decode(&[1]), Err(WireError::MissingHeader { len: 1 }));
@@ -655,26 +863,26 @@ mod tests {
 
     #[test]
     fn empty_body_is_truncated() {
-        assert!(matches!(decode(&[2, 0]), Err(WireError::Truncated { .. })));
+        assert!(matches!(decode(&[3, 0]), Err(WireError::Truncated { .. })));
     }
 
     #[test]
     fn ack_is_six_bytes() {
         let bytes = encode(&Message::Ack).unwrap();
-        assert_eq!(bytes, [2, 0, 13, 0, 0, 0]);
+        assert_eq!(bytes, [3, 0, 13, 0, 0, 0]);
         let mut longer = bytes.clone();
         longer.push(0);
         assert_eq!(
             decode(&longer),
             Err(WireError::TrailingBytes { used: 6, extra: 1 })
         );
-        // A version 1 peer's frame (the same `Ack` under the old header) is refused.
-        let v1 = [1, 0, 13, 0, 0, 0];
+        // A version 2 peer's frame (the same `Ack` under the old header) is refused.
+        let v2 = [2, 0, 13, 0, 0, 0];
         assert_eq!(
-            decode(&v1),
+            decode(&v2),
             Err(WireError::UnknownVersion {
-                found: 1,
-                supported: 2
+                found: 2,
+                supported: 3
             })
         );
     }

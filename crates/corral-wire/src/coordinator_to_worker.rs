@@ -26,6 +26,13 @@ pub struct OpenSession {
     pub grant: crate::auth::SignedGrant,
     /// The session's event key (see [`crate::auth`]); its hash is in the grant.
     pub event_key: [u8; 32],
+    /// Every key of this worker the coordinator trusts or trusted, signed by the grant's
+    /// signer: the worker hands it on with each episode, so the dataset can show its key was
+    /// listed.
+    pub worker_keys: crate::provenance::Signed<crate::provenance::WorkerKeyList>,
+    /// The coordinator's key rotations, oldest first, each signed by the key it retired: how a
+    /// worker that pinned an older coordinator key comes to trust the grant's signer.
+    pub coordinator_rotations: Vec<crate::provenance::Signed<crate::provenance::KeyRotation>>,
 }
 
 /// The time limits of one session, on the wall clock (ns since the Unix epoch).

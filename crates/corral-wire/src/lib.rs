@@ -35,6 +35,7 @@ mod codec;
 pub mod coordinator_to_client;
 pub mod coordinator_to_worker;
 mod error;
+pub mod provenance;
 pub mod record;
 pub mod teleop_to_coordinator;
 pub mod teleop_to_worker;
@@ -42,7 +43,9 @@ pub mod worker_to_archiver;
 pub mod worker_to_coordinator;
 pub mod worker_to_teleop;
 
-pub use codec::{MAX_MESSAGE_BYTES, Message, PROTOCOL_VERSION, decode, encode};
+pub use codec::{
+    MAX_MESSAGE_BYTES, Message, PROTOCOL_VERSION, decode, decode_value, encode, encode_value,
+};
 pub use error::WireError;
 
 /// The software version written into episode metadata and join messages.

@@ -18,6 +18,11 @@ pub struct WorkerHello {
     pub active_sessions: Vec<String>,
     /// Worker software version.
     pub software_version: String,
+    /// The worker's Ed25519 public key, which signs its episode statements.
+    pub worker_key: crate::auth::Key32,
+    /// When the key is new: its predecessor's signed hand-over (`corral keys rotate worker`).
+    /// The coordinator takes a new key for a known worker only with one from the key it trusts.
+    pub key_rotation: Option<crate::provenance::Signed<crate::provenance::KeyRotation>>,
 }
 
 /// Query on `corral/v1/coordinator/episode`: an episode ended and (if `committed`) is safely in

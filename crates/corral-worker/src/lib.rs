@@ -25,6 +25,8 @@
 mod error;
 mod session;
 mod spool;
+#[cfg(test)]
+mod testing;
 mod uploader;
 
 use std::collections::HashMap;
@@ -65,6 +67,12 @@ pub struct WorkerConfig {
     pub coordinator_trust: CoordinatorTrust,
     /// How long an operator's presence token may be gone before its session is closed.
     pub abandon_grace: Duration,
+    /// Where the worker's signing key is kept (it signs each episode's statement). `None`:
+    /// `worker.key` in the spool directory, made on first start; with a temporary spool, a key
+    /// of this run only.
+    pub key_path: Option<std::path::PathBuf>,
+    /// The signing key itself, when given (one process); overrides `key_path`.
+    pub signing_key: Option<corral_wire::auth::SigningKey>,
 }
 
 /// How a worker comes to trust the coordinator key that signs session grants.
@@ -81,6 +89,8 @@ pub enum CoordinatorTrust {
 pub const PINNED_COORDINATOR_FILE: &str = "coordinator.pub";
 /// The file beside the spool that keeps the last archiver key a grant named.
 pub const PINNED_ARCHIVER_FILE: &str = "archiver.pub";
+/// The worker's signing key in its spool directory.
+pub const WORKER_KEY_FILE: &str = "worker.key";
 
 impl WorkerConfig {
     /// Defaults: capacity 4, commit timeout 30 s, drain 10 s, a temporary spool (see
@@ -95,12 +105,55 @@ impl WorkerConfig {
             spool: SpoolConfig::default(),
             coordinator_trust: CoordinatorTrust::FirstUse,
             abandon_grace: Duration::from_secs(60),
+            key_path: None,
+            signing_key: None,
         }
     }
 
-    /// Obeys exactly `keys.coordinator` (one process).
+    /// Where the signing key lives: [`WorkerConfig::key_path`], or `worker.key` in a
+    /// configured spool directory; `None` for a key of this run only.
+    pub fn key_file(&self) -> Option<std::path::PathBuf> {
+        self.key_path
+            .clone()
+            .or_else(|| self.spool.dir.as_ref().map(|d| d.join(WORKER_KEY_FILE)))
+    }
+
+    /// The signing key and the hand-over to it from its predecessor, if it was rotated.
+    pub fn resolve_signing_key(
+        &self,
+    ) -> Result<
+        (
+            corral_wire::auth::SigningKey,
+            Option<corral_wire::provenance::Signed<corral_wire::provenance::KeyRotation>>,
+        ),
+        WorkerError,
+    > {
+        let config = |e: corral_bus::BusError| WorkerError::Config(e.to_string());
+        if let Some(key) = &self.signing_key {
+            return Ok((key.clone(), None));
+        }
+        match self.key_file() {
+            Some(path) => {
+                let (key, created) =
+                    corral_bus::keyfile::load_or_create_signing_key(&path).map_err(config)?;
+                if created {
+                    tracing::info!(path = %path.display(), key = %corral_wire::auth::hex(&key.public()), "made the worker's signing key");
+                }
+                let history = corral_bus::keyfile::load_history(&path, "worker", key.public())
+                    .map_err(config)?;
+                let rotation = corral_bus::keyfile::rotation_to(&history, &key.public());
+                Ok((key, rotation))
+            }
+            None => corral_wire::auth::SigningKey::generate()
+                .map(|k| (k, None))
+                .map_err(|e| WorkerError::Config(format!("no randomness for a key: {e}"))),
+        }
+    }
+
+    /// Obeys exactly `keys.coordinator` and signs with `keys.worker(id)` (one process).
     pub fn embedded(&mut self, keys: &corral_wire::auth::EmbeddedKeys) {
         self.coordinator_trust = CoordinatorTrust::Pinned(keys.coordinator.public());
+        self.signing_key = Some(keys.worker(&self.worker_id));
     }
 }
 
@@ -126,6 +179,9 @@ pub struct WorkerReport {
     pub grants_refused: u64,
     /// Actions beyond a session's rate cap (10,000 per second), dropped before decoding.
     pub actions_capped: u64,
+    /// Action samples that reached the worker's sessions at all, capped or not (the share of a
+    /// flood that got past the sender's and the router's drops).
+    pub actions_arrived: u64,
 }
 
 /// Runs a worker until `shutdown` resolves.
@@ -158,7 +214,9 @@ pub async fn run(
     let pins = (!spool_temporary)
         .then(|| config.spool.dir.clone())
         .flatten();
-    let mut trust = Trust::new(&config, pins)?;
+    let (signing_key, key_rotation) = config.resolve_signing_key()?;
+    tracing::info!(key = %corral_wire::auth::hex(&signing_key.public()), "worker signing key");
+    let mut trust = Trust::new(&config, pins, signing_key.public())?;
     let bus = Bus::open(&config.bus).await?;
     let control = bus
         .queryable(&keys::worker_control(&config.worker_id), 16)
@@ -179,6 +237,7 @@ pub async fn run(
         stats.clone(),
         spool,
         trust.archiver.subscribe(),
+        signing_key.clone(),
     ));
     let (done_tx, mut done_rx) = mpsc::channel::<String>(64);
     // The sessions hosted now, for every hello: a coordinator that (re)appears, or sees this
@@ -188,6 +247,7 @@ pub async fn run(
     let hello_task = tokio::spawn(announce(
         bus.clone(),
         config.clone(),
+        (signing_key.public(), key_rotation),
         hosted,
         cancel.clone(),
     ));
@@ -220,7 +280,7 @@ pub async fn run(
                                 let ctx = session::SessionContext {
                                     bus: bus.clone(),
                                     worker_id: config.worker_id.clone(),
-                                    open: open.clone(),
+                                    open: (**open).clone(),
                                     upload: upload_tx.clone(),
                                     stats: stats.clone(),
                                     actions: action_stats.clone(),
@@ -301,6 +361,9 @@ pub async fn run(
     report.actions_capped = action_stats
         .capped
         .load(std::sync::atomic::Ordering::Relaxed);
+    report.actions_arrived = action_stats
+        .arrived
+        .load(std::sync::atomic::Ordering::Relaxed);
     archive_bus.close().await;
     bus.close().await;
     Ok(report)
@@ -316,6 +379,8 @@ struct SessionHandle {
 
 /// The keys a worker trusts and the grants it has seen.
 struct Trust {
+    /// This worker's own key, which every grant must name.
+    own_key: corral_wire::auth::Key32,
     coordinator: Option<corral_wire::auth::Key32>,
     first_use: bool,
     /// Where pinned keys are kept (the spool directory, when durable).
@@ -330,7 +395,11 @@ struct Trust {
 }
 
 impl Trust {
-    fn new(config: &WorkerConfig, pins: Option<std::path::PathBuf>) -> Result<Trust, WorkerError> {
+    fn new(
+        config: &WorkerConfig,
+        pins: Option<std::path::PathBuf>,
+        own_key: corral_wire::auth::Key32,
+    ) -> Result<Trust, WorkerError> {
         let pinned = |name: &str| -> Result<Option<corral_wire::auth::Key32>, WorkerError> {
             match &pins {
                 Some(dir) => corral_bus::keyfile::load_pinned(&dir.join(name))
@@ -344,6 +413,7 @@ impl Trust {
         };
         let (archiver, _) = tokio::sync::watch::channel(pinned(PINNED_ARCHIVER_FILE)?);
         Ok(Trust {
+            own_key,
             coordinator,
             first_use,
             pins,
@@ -376,12 +446,34 @@ impl Trust {
             return Ok(());
         }
         let g = &open.grant;
-        match self.coordinator {
+        // A pinned key that rotated hands over along the rotations the coordinator sends.
+        let reached = self
+            .coordinator
+            .map(|k| corral_wire::provenance::follow_rotations(k, &open.coordinator_rotations));
+        match reached {
             Some(k) => g.verify(&k).map_err(|e| format!("grant: {e}"))?,
             None if self.first_use => g.verify_self_signed().map_err(|e| format!("grant: {e}"))?,
             None => return Err("no coordinator key is trusted".into()),
         }
         let grant = &g.grant;
+        if grant.worker_key != self.own_key {
+            return Err(format!(
+                "grant names worker key {}, this worker's key is {}",
+                hex(&grant.worker_key),
+                hex(&self.own_key)
+            ));
+        }
+        open.worker_keys
+            .verify_by(&g.signer)
+            .map_err(|e| format!("worker key list: {e}"))?;
+        if open
+            .worker_keys
+            .value
+            .find(worker_id, &self.own_key, grant.issued_at_ns)
+            .is_none()
+        {
+            return Err("the coordinator's key list does not hold this worker's key".into());
+        }
         let a = &open.assignment;
         if grant.worker_id != worker_id {
             return Err(format!(
@@ -423,6 +515,12 @@ impl Trust {
             tracing::warn!(key = %hex(&g.signer), "trusting the coordinator key on first use (pin it with --coordinator-key)");
             self.coordinator = Some(g.signer);
             self.store(PINNED_COORDINATOR_FILE, &g.signer);
+        } else if self.coordinator != Some(g.signer) {
+            tracing::info!(key = %hex(&g.signer), "following the coordinator's key rotation");
+            self.coordinator = Some(g.signer);
+            if self.first_use {
+                self.store(PINNED_COORDINATOR_FILE, &g.signer);
+            }
         }
         if grant.archiver_key != [0; 32] && *self.archiver.borrow() != Some(grant.archiver_key) {
             tracing::info!(key = %hex(&grant.archiver_key), "archiver key from the coordinator's grant");
@@ -483,6 +581,10 @@ fn open_session(
 async fn announce(
     bus: Bus,
     config: WorkerConfig,
+    (worker_key, key_rotation): (
+        corral_wire::auth::Key32,
+        Option<corral_wire::provenance::Signed<corral_wire::provenance::KeyRotation>>,
+    ),
     hosted: tokio::sync::watch::Receiver<Vec<String>>,
     cancel: CancellationToken,
 ) {
@@ -493,8 +595,11 @@ async fn announce(
             embodiments: embodiments(),
             active_sessions: hosted.borrow().clone(),
             software_version: corral_wire::SOFTWARE_VERSION.to_string(),
+            worker_key,
+            key_rotation: key_rotation.clone(),
         })
     };
+    let hello_key = keys::coordinator_worker(&config.worker_id);
     let watch = match bus.watch_alive(keys::ALIVE_COORDINATOR).await {
         Ok(w) => w,
         Err(e) => {
@@ -517,12 +622,17 @@ async fn announce(
         let mut backoff = Duration::from_millis(100);
         loop {
             match bus
-                .query(keys::COORDINATOR_WORKER, &hello(), Duration::from_secs(2))
+                .query(&hello_key, &hello(), Duration::from_secs(2))
                 .await
             {
                 Ok(Message::Ack) => {
                     tracing::info!(worker = %config.worker_id, "registered with the coordinator");
                     break;
+                }
+                Ok(Message::Refused { reason }) => {
+                    // Another key for a known worker id without a hand-over: an operator has to
+                    // act (corral keys rotate worker); asking again every 2 s costs nothing.
+                    tracing::error!(reason = %reason, "the coordinator refuses this worker's key");
                 }
                 Ok(other) => tracing::warn!(reply = other.kind(), "unexpected reply to hello"),
                 Err(e) => tracing::debug!(error = %e, "coordinator not answering yet"),

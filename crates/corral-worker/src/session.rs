@@ -129,6 +129,8 @@ pub(crate) struct ActionStats {
     pub clipped: std::sync::atomic::AtomicU64,
     /// Actions beyond a session's [`MAX_ACTIONS_PER_S`], dropped undecoded.
     pub capped: std::sync::atomic::AtomicU64,
+    /// Action samples that reached the sessions at all (before the cap).
+    pub arrived: std::sync::atomic::AtomicU64,
 }
 
 /// What happened to a session's actions that were not applied as sent, counted and logged once
@@ -322,6 +324,7 @@ pub(crate) async fn run(prepared: Prepared) -> Result<(), WorkerError> {
     let mut rejections = Rejections::default();
     let mut last_seq: Option<u64> = None;
     let mut index: u32 = 0;
+    let provenance = std::sync::Arc::new(crate::uploader::SessionProvenance::of(&ctx.open));
     let limits = ctx.open.limits;
     announce_limits(&ch.events, &sid, limits).await;
     let mut warned = false;
@@ -401,6 +404,8 @@ pub(crate) async fn run(prepared: Prepared) -> Result<(), WorkerError> {
                 let (spooled_tx, spooled_rx) = tokio::sync::oneshot::channel();
                 let handoff = crate::uploader::Handoff {
                     record: *record,
+                    index: index - 1,
+                    provenance: provenance.clone(),
                     spooled: spooled_tx,
                 };
                 // Waits if the spool is full: backpressure, never loss.
@@ -453,6 +458,7 @@ pub(crate) async fn run(prepared: Prepared) -> Result<(), WorkerError> {
     )
     .await;
     let flooded = ch.actions.dropped();
+    let arrived = ch.actions.arrived();
     tracing::info!(session = %sid, reason = %close_reason, ?rejections, flooded, "session closed");
     // For a while, control requests still get an answer instead of silence.
     let Channels { control, .. } = ch;
@@ -463,6 +469,7 @@ pub(crate) async fn run(prepared: Prepared) -> Result<(), WorkerError> {
         .fetch_add(rejections.rejected(), Relaxed);
     ctx.actions.clipped.fetch_add(rejections.clipped, Relaxed);
     ctx.actions.capped.fetch_add(flooded, Relaxed);
+    ctx.actions.arrived.fetch_add(arrived, Relaxed);
     Ok(())
 }
 

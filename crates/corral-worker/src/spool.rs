@@ -180,9 +180,9 @@ impl Spool {
                 fs::read(&path)
                     .map_err(|e| format!("cannot be read: {e}"))
                     .and_then(|bytes| match corral_wire::decode(&bytes) {
-                        Ok(Message::EpisodeRecord(record)) => Ok(Spooled {
+                        Ok(Message::SignedEpisode(episode)) => Ok(Spooled {
                             path: path.clone(),
-                            meta: record.meta,
+                            meta: episode.record.meta,
                             bytes: bytes.len() as u64,
                         }),
                         Ok(other) => Err(format!("holds a {}, not an episode", other.kind())),
@@ -341,7 +341,7 @@ mod tests {
     }
 
     fn encoded(id: &str) -> Vec<u8> {
-        corral_wire::encode(&Message::EpisodeRecord(Box::new(record(id)))).unwrap()
+        crate::testing::spooled_frame(record(id))
     }
 
     fn ids(recovered: &Recovered) -> Vec<String> {

@@ -22,9 +22,10 @@ use std::time::Duration;
 
 use corral_bus::{Bus, keys};
 use corral_wire::Message;
-use corral_wire::auth::Key32;
+use corral_wire::auth::{Key32, SigningKey};
+use corral_wire::provenance::{EpisodeStatement, KeyRotation, Signed, WorkerKeyList};
 use corral_wire::record::EpisodeMeta;
-use corral_wire::worker_to_archiver::{CommitReply, EpisodeRecord};
+use corral_wire::worker_to_archiver::{CommitReply, EpisodeRecord, SignedEpisode};
 use corral_wire::worker_to_coordinator::EpisodeReport;
 use tokio::sync::{OwnedSemaphorePermit, Semaphore, mpsc};
 
@@ -180,7 +181,29 @@ impl Room {
 /// is durable in the spool (or, if the spool cannot be written, queued from memory).
 pub(crate) struct Handoff {
     pub(crate) record: EpisodeRecord,
+    /// The episode's index in its session.
+    pub(crate) index: u32,
+    /// What the session's statements cite.
+    pub(crate) provenance: Arc<SessionProvenance>,
     pub(crate) spooled: tokio::sync::oneshot::Sender<()>,
+}
+
+/// What a session's episode statements cite, from its `OpenSession`.
+#[derive(Debug)]
+pub(crate) struct SessionProvenance {
+    pub(crate) grant: corral_wire::auth::SignedGrant,
+    pub(crate) worker_keys: Signed<WorkerKeyList>,
+    pub(crate) coordinator_rotations: Vec<Signed<KeyRotation>>,
+}
+
+impl SessionProvenance {
+    pub(crate) fn of(open: &corral_wire::coordinator_to_worker::OpenSession) -> SessionProvenance {
+        SessionProvenance {
+            grant: open.grant.clone(),
+            worker_keys: open.worker_keys.clone(),
+            coordinator_rotations: open.coordinator_rotations.clone(),
+        }
+    }
 }
 
 pub(crate) async fn run(
@@ -190,6 +213,7 @@ pub(crate) async fn run(
     stats: Arc<UploadStats>,
     open: OpenSpool,
     archiver: tokio::sync::watch::Receiver<Option<Key32>>,
+    key: SigningKey,
 ) {
     let OpenSpool {
         spool,
@@ -233,7 +257,7 @@ pub(crate) async fn run(
             "the spool holds more than its configured room; new episodes wait until it drains"
         );
     }
-    let spooler = tokio::spawn(spool_episodes(handoff, spool.clone(), room, ready_tx));
+    let spooler = tokio::spawn(spool_episodes(handoff, spool.clone(), room, ready_tx, key));
     deliver(bus, ready_rx, commit_timeout, stats, spool, archiver).await;
     if let Err(e) = spooler.await {
         tracing::warn!(error = %e, "spooler task failed");
@@ -250,6 +274,7 @@ async fn spool_episodes(
     spool: Arc<Spool>,
     room: Room,
     ready: mpsc::Sender<Entry>,
+    key: SigningKey,
 ) {
     loop {
         // Room for one more episode first: while there is none, the handoff queue fills and
@@ -257,11 +282,39 @@ async fn spool_episodes(
         let Ok(episode_permit) = room.episodes.clone().acquire_owned().await else {
             return;
         };
-        let Some(Handoff { record, spooled }) = handoff.recv().await else {
+        let Some(Handoff {
+            record,
+            index,
+            provenance,
+            spooled,
+        }) = handoff.recv().await
+        else {
             return;
         };
         let meta = record.meta.clone();
-        let bytes = match corral_wire::encode(&Message::EpisodeRecord(Box::new(record))) {
+        // The worker's signed statement travels (and is spooled) with the episode.
+        let sign = |content_hash| {
+            key.sign_statement(EpisodeStatement {
+                episode_id: meta.episode_id.clone(),
+                episode_index: index,
+                worker_id: provenance.grant.grant.worker_id.clone(),
+                content_hash,
+                grant: provenance.grant.clone(),
+                signed_at_ns: corral_wire::unix_now_ns(),
+            })
+        };
+        let framed = corral_wire::encode(&Message::EpisodeRecord(Box::new(record)))
+            .map_err(|e| e.to_string())
+            .and_then(|frame| {
+                SignedEpisode::frame(
+                    frame,
+                    sign,
+                    &provenance.worker_keys,
+                    &provenance.coordinator_rotations,
+                )
+                .map_err(|e| e.to_string())
+            });
+        let bytes = match framed {
             Ok(b) => b,
             Err(e) => {
                 // Only an episode past the protocol's size limit; the archiver could not take
@@ -470,11 +523,11 @@ async fn deliver(
         };
         // The reporter stops only once this sender is dropped, so the send cannot fail early.
         let _ = reports
-            .send(Message::EpisodeReport(EpisodeReport {
+            .send(Message::EpisodeReport(Box::new(EpisodeReport {
                 meta: entry.meta,
                 committed,
                 receipt: receipt_of,
-            }))
+            })))
             .await;
         // `entry` (and its room in the spool) is released here.
     }
@@ -557,17 +610,22 @@ mod tests {
         };
         let (handoff_tx, handoff_rx) = mpsc::channel(HANDOFF_QUEUE);
         let (ready_tx, mut ready) = mpsc::channel(8);
+        let key = crate::testing::worker_key();
         let spooler = tokio::spawn(spool_episodes(
             handoff_rx,
             spool.clone(),
             Room::new(&config),
             ready_tx,
+            key,
         ));
+        let provenance = crate::testing::provenance();
         let handoff = |id: &str| {
             let (spooled, ack) = tokio::sync::oneshot::channel();
             (
                 Handoff {
                     record: record(id),
+                    index: id[4..].parse().unwrap(),
+                    provenance: provenance.clone(),
                     spooled,
                 },
                 ack,

@@ -46,9 +46,16 @@ async fn fake_worker(endpoint: &str, id: &str, capacity: u32) -> (Bus, AliveToke
         embodiments: vec!["pendulum".into()],
         active_sessions: vec![],
         software_version: "test".into(),
+        worker_key: corral_wire::auth::SigningKey::from_seed([3; 32]).public(),
+        key_rotation: None,
     });
     within(20, "hello", async {
-        while bus.query(keys::COORDINATOR_WORKER, &hello, T).await.ok() != Some(Message::Ack) {
+        while bus
+            .query(&keys::coordinator_worker(id), &hello, T)
+            .await
+            .ok()
+            != Some(Message::Ack)
+        {
             tokio::time::sleep(Duration::from_millis(100)).await;
         }
     })

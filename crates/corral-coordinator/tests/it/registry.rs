@@ -137,10 +137,14 @@ async fn registry_changes_apply_without_a_restart_and_revocation_closes_the_sess
         embodiments: vec!["pendulum".into()],
         active_sessions: vec![],
         software_version: "test".into(),
+        worker_key: corral_wire::auth::SigningKey::from_seed([3; 32]).public(),
+        key_rotation: None,
     });
     within(20, "coordinator answering hello", async {
         while !matches!(
-            client.query(keys::COORDINATOR_WORKER, &hello, T).await,
+            client
+                .query(&keys::coordinator_worker("w1"), &hello, T)
+                .await,
             Ok(Message::Ack)
         ) {
             tokio::time::sleep(Duration::from_millis(100)).await;

@@ -50,10 +50,12 @@ async fn hello(bus: &Bus) {
         embodiments: vec!["pendulum".into()],
         active_sessions: vec![],
         software_version: "test".into(),
+        worker_key: corral_wire::auth::SigningKey::from_seed([3; 32]).public(),
+        key_rotation: None,
     });
     within(20, "coordinator answering hello", async {
         loop {
-            if let Ok(Message::Ack) = bus.query(keys::COORDINATOR_WORKER, &m, T).await {
+            if let Ok(Message::Ack) = bus.query(&keys::coordinator_worker("w1"), &m, T).await {
                 return;
             }
             tokio::time::sleep(Duration::from_millis(100)).await;
@@ -90,11 +92,12 @@ async fn send_report(bus: &Bus, a: &Assignment, k: u32, committed: bool, success
             outcome,
             success,
             length: 10,
+            content_hash: [0; 32],
             quarantined: !committed,
             at_ns: 0,
         })
         .unwrap();
-    let report = Message::EpisodeReport(EpisodeReport {
+    let report = Message::EpisodeReport(Box::new(EpisodeReport {
         committed,
         receipt: Some(receipt),
         meta: EpisodeMeta {
@@ -123,7 +126,7 @@ async fn send_report(bus: &Bus, a: &Assignment, k: u32, committed: bool, success
             env_config: String::new(),
             lockstep: false,
         },
-    });
+    }));
     assert_eq!(
         bus.query(keys::COORDINATOR_EPISODE, &report, T)
             .await

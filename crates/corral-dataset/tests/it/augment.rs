@@ -546,6 +546,7 @@ fn bad_requests_are_refused_without_writing() {
         copies,
         seed: 0,
         keep_originals: true,
+        signer: None,
     };
     for (r, needle) in [
         (request(vec![], 1), "no transform"),

@@ -12,6 +12,7 @@ mod commit;
 mod corrupt;
 mod gate;
 mod info;
+mod provenance;
 mod python;
 mod recovery;
 mod roundtrip;

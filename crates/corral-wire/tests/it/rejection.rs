@@ -75,7 +75,7 @@ proptest! {
 fn short_input_is_missing_header() {
     assert_eq!(decode(&[]), Err(WireError::MissingHeader { len: 0 }));
     assert_eq!(decode(&[1]), Err(WireError::MissingHeader { len: 1 }));
-    assert!(matches!(decode(&[2, 0]), Err(WireError::Truncated { .. })));
+    assert!(matches!(decode(&[3, 0]), Err(WireError::Truncated { .. })));
 }
 
 #[test]
@@ -94,9 +94,9 @@ fn oversize_input_is_refused_before_decoding() {
 fn bad_tags_and_values_are_malformed() {
     let header = PROTOCOL_VERSION.to_le_bytes();
     let with = |rest: &[u8]| [&header[..], rest].concat();
-    // Message tag 18 does not exist (17, `ArchiverHello`, is the last).
+    // Message tag 19 does not exist (18, `SignedEpisode`, is the last).
     assert!(matches!(
-        decode(&with(&18u32.to_le_bytes())),
+        decode(&with(&19u32.to_le_bytes())),
         Err(WireError::Malformed { .. })
     ));
     // SessionEventKind tag 6 does not exist (5, `Limits`, is the last).

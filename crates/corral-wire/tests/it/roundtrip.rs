@@ -116,6 +116,6 @@ fn message_kinds_are_distinct_and_complete() {
 #[test]
 fn status_request_is_six_bytes() {
     let bytes = encode(&Message::StatusRequest).unwrap();
-    assert_eq!(bytes, [2, 0, 15, 0, 0, 0]);
+    assert_eq!(bytes, [3, 0, 15, 0, 0, 0]);
     assert_eq!(decode(&bytes).unwrap(), Message::StatusRequest);
 }

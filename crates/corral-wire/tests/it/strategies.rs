@@ -10,13 +10,14 @@ use corral_wire::coordinator_to_client::{OperatorStatus, PlanRowStatus, Status, 
 use corral_wire::coordinator_to_worker::{
     CloseSession, OpenSession, OpenSessionReply, SessionLimits,
 };
+use corral_wire::provenance::{EpisodeStatement, KeyRotation, Signed, WorkerKey, WorkerKeyList};
 use corral_wire::record::{
     ActionKind, ActionSpace, CameraImage, EpisodeMeta, EpisodeOutcome, GripperState, ImageEncoding,
     ObjectState, Pose, RobotState, Step, StepTimes,
 };
 use corral_wire::teleop_to_coordinator::{Assignment, Join, JoinReply};
 use corral_wire::teleop_to_worker::{Action, ActionPayload, ControlCommand, SessionControl};
-use corral_wire::worker_to_archiver::{CommitReply, EpisodeRecord};
+use corral_wire::worker_to_archiver::{CommitReply, EpisodeRecord, SignedEpisode};
 use corral_wire::worker_to_coordinator::{ArchiverHello, EpisodeReport, WorkerHello};
 use corral_wire::worker_to_teleop::{Observation, SessionEvent, SessionEventKind};
 use proptest::collection::vec;
@@ -437,6 +438,7 @@ pub fn session_grant() -> impl Strategy<Value = SessionGrant> {
             key32(),
             key32(),
             key32(),
+            key32(),
             any::<u64>(),
             any::<u64>(),
         ),
@@ -450,6 +452,7 @@ pub fn session_grant() -> impl Strategy<Value = SessionGrant> {
                     capability_hash,
                     event_key_hash,
                     archiver_key,
+                    worker_key,
                     issued_at_ns,
                     expires_at_ns,
                 ),
@@ -469,6 +472,7 @@ pub fn session_grant() -> impl Strategy<Value = SessionGrant> {
                 capability_hash,
                 event_key_hash,
                 archiver_key,
+                worker_key,
                 issued_at_ns,
                 expires_at_ns,
             },
@@ -495,6 +499,7 @@ pub fn signed_receipt() -> impl Strategy<Value = SignedReceipt> {
         ),
         key32(),
         signature(),
+        key32(),
     )
         .prop_map(
             |(
@@ -502,6 +507,7 @@ pub fn signed_receipt() -> impl Strategy<Value = SignedReceipt> {
                 (outcome, success, length, quarantined, at_ns),
                 signer,
                 signature,
+                content_hash,
             )| SignedReceipt {
                 receipt: CommitReceipt {
                     episode_id,
@@ -512,6 +518,7 @@ pub fn signed_receipt() -> impl Strategy<Value = SignedReceipt> {
                     outcome,
                     success,
                     length,
+                    content_hash,
                     quarantined,
                     at_ns,
                 },
@@ -537,15 +544,115 @@ pub fn join_reply() -> impl Strategy<Value = JoinReply> {
 }
 
 pub fn worker_hello() -> impl Strategy<Value = WorkerHello> {
-    (text(), any::<u32>(), texts(4), texts(4), text()).prop_map(
-        |(worker_id, capacity, embodiments, active_sessions, software_version)| WorkerHello {
-            worker_id,
-            capacity,
-            embodiments,
-            active_sessions,
-            software_version,
-        },
+    (
+        (text(), any::<u32>(), texts(4), texts(4), text()),
+        key32(),
+        option::of(signed(key_rotation())),
     )
+        .prop_map(
+            |(
+                (worker_id, capacity, embodiments, active_sessions, software_version),
+                worker_key,
+                key_rotation,
+            )| WorkerHello {
+                worker_id,
+                capacity,
+                embodiments,
+                active_sessions,
+                software_version,
+                worker_key,
+                key_rotation,
+            },
+        )
+}
+
+pub fn signed<T: std::fmt::Debug + Clone>(
+    value: impl Strategy<Value = T>,
+) -> impl Strategy<Value = Signed<T>> {
+    (value, key32(), signature()).prop_map(|(value, signer, signature)| Signed {
+        value,
+        signer,
+        signature,
+    })
+}
+
+pub fn key_rotation() -> impl Strategy<Value = KeyRotation> {
+    (key32(), key32(), any::<u64>()).prop_map(|(old, new, at_ns)| KeyRotation { old, new, at_ns })
+}
+
+pub fn worker_key_list() -> impl Strategy<Value = WorkerKeyList> {
+    (
+        any::<u64>(),
+        vec(
+            (
+                text(),
+                key32(),
+                any::<u64>(),
+                option::of(any::<u64>()),
+                text(),
+            ),
+            0..3,
+        ),
+    )
+        .prop_map(|(issued_at_ns, keys)| WorkerKeyList {
+            issued_at_ns,
+            keys: keys
+                .into_iter()
+                .map(
+                    |(worker_id, key, valid_from_ns, valid_until_ns, bound_by)| WorkerKey {
+                        worker_id,
+                        key,
+                        valid_from_ns,
+                        valid_until_ns,
+                        bound_by,
+                    },
+                )
+                .collect(),
+        })
+}
+
+pub fn signed_episode() -> impl Strategy<Value = SignedEpisode> {
+    (
+        episode_record(),
+        (
+            text(),
+            any::<u32>(),
+            text(),
+            key32(),
+            signed_grant(),
+            any::<u64>(),
+        ),
+        signature(),
+        key32(),
+        signed(worker_key_list()),
+        vec(signed(key_rotation()), 0..2),
+    )
+        .prop_map(
+            |(
+                record,
+                (episode_id, episode_index, worker_id, content_hash, grant, signed_at_ns),
+                signature,
+                signer,
+                worker_keys,
+                coordinator_rotations,
+            )| SignedEpisode {
+                record,
+                statement: Signed {
+                    value: EpisodeStatement {
+                        episode_id,
+                        episode_index,
+                        worker_id,
+                        content_hash,
+                        grant,
+                        signed_at_ns,
+                    },
+                    signer,
+                    signature,
+                },
+                worker_keys,
+                coordinator_rotations,
+            },
+        )
 }
 
 pub fn session_limits() -> impl Strategy<Value = SessionLimits> {
@@ -570,9 +677,19 @@ pub fn open_session() -> impl Strategy<Value = OpenSession> {
         text(),
         signed_grant(),
         key32(),
+        (signed(worker_key_list()), vec(signed(key_rotation()), 0..2)),
     )
         .prop_map(
-            |(assignment, proficiency, seed_base, limits, env_options, grant, event_key)| {
+            |(
+                assignment,
+                proficiency,
+                seed_base,
+                limits,
+                env_options,
+                grant,
+                event_key,
+                (worker_keys, coordinator_rotations),
+            )| {
                 OpenSession {
                     assignment,
                     proficiency,
@@ -581,6 +698,8 @@ pub fn open_session() -> impl Strategy<Value = OpenSession> {
                     env_options,
                     grant,
                     event_key,
+                    worker_keys,
+                    coordinator_rotations,
                 }
             },
         )
@@ -714,22 +833,23 @@ pub fn message() -> impl Strategy<Value = Message> {
         join().prop_map(Message::Join),
         join_reply().prop_map(Message::JoinReply),
         worker_hello().prop_map(Message::WorkerHello),
-        open_session().prop_map(Message::OpenSession),
+        open_session().prop_map(|o| Message::OpenSession(Box::new(o))),
         open_session_reply().prop_map(Message::OpenSessionReply),
         close_session().prop_map(Message::CloseSession),
         episode_record().prop_map(|r| Message::EpisodeRecord(Box::new(r))),
         commit_reply().prop_map(Message::CommitReply),
-        episode_report().prop_map(Message::EpisodeReport),
+        episode_report().prop_map(|r| Message::EpisodeReport(Box::new(r))),
         Just(Message::Ack),
         text().prop_map(|reason| Message::Refused { reason }),
         Just(Message::StatusRequest),
         status().prop_map(|s| Message::Status(Box::new(s))),
         archiver_hello().prop_map(Message::ArchiverHello),
+        signed_episode().prop_map(|e| Message::SignedEpisode(Box::new(e))),
     ]
 }
 
 /// Every `Message` variant name, in tag order (the `u32` after the version header).
-pub const MESSAGE_KINDS: [&str; 18] = [
+pub const MESSAGE_KINDS: [&str; 19] = [
     "Action",
     "Observation",
     "SessionControl",
@@ -748,4 +868,5 @@ pub const MESSAGE_KINDS: [&str; 18] = [
     "StatusRequest",
     "Status",
     "ArchiverHello",
+    "SignedEpisode",
 ];

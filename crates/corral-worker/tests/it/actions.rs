@@ -40,10 +40,16 @@ pub fn archiver_key() -> SigningKey {
 pub const CAP: [u8; 32] = [3; 32];
 pub const EVENT_KEY: [u8; 32] = [4; 32];
 
+/// Worker `w1`'s signing key.
+pub fn worker_key() -> SigningKey {
+    SigningKey::from_seed([5; 32])
+}
+
 /// Worker `w1` obeying the stand-in coordinator.
 pub fn worker_config(client: &BusConfig) -> corral_worker::WorkerConfig {
     let mut cfg = corral_worker::WorkerConfig::new("w1", client.clone());
     cfg.coordinator_trust = corral_worker::CoordinatorTrust::Pinned(coordinator_key().public());
+    cfg.signing_key = Some(worker_key());
     cfg
 }
 
@@ -92,14 +98,28 @@ pub fn open_session() -> Message {
                 capability_hash: auth::hash(&CAP),
                 event_key_hash: auth::hash(&EVENT_KEY),
                 archiver_key: archiver_key().public(),
+                worker_key: worker_key().public(),
                 issued_at_ns: corral_wire::unix_now_ns(),
                 expires_at_ns: corral_wire::unix_now_ns() + 60_000_000_000,
             })
             .unwrap(),
         event_key: EVENT_KEY,
+        worker_keys: coordinator_key()
+            .sign_statement(corral_wire::provenance::WorkerKeyList {
+                issued_at_ns: 0,
+                keys: vec![corral_wire::provenance::WorkerKey {
+                    worker_id: "w1".into(),
+                    key: worker_key().public(),
+                    valid_from_ns: 0,
+                    valid_until_ns: None,
+                    bound_by: "first-use".into(),
+                }],
+            })
+            .unwrap(),
+        coordinator_rotations: vec![],
     };
     open.limits = open.grant.grant.limits;
-    Message::OpenSession(open)
+    Message::OpenSession(Box::new(open))
 }
 
 /// Opens [`open_session`] on worker `w1` as the coordinator would, retrying until the worker
@@ -231,12 +251,16 @@ async fn fake_archiver(bus: Bus, records: mpsc::Sender<EpisodeRecord>) {
         tokio::select! {
             r = commits.recv() => {
                 let Some(request) = r else { return };
-                let Message::EpisodeRecord(record) = request.message.clone() else { continue };
+                let Message::SignedEpisode(episode) = request.message.clone() else { continue };
+                // What the worker signed is what it sent, under its own key.
+                assert_eq!(episode.statement.signer, worker_key().public());
+                assert!(episode.statement.verify().is_ok());
+                let record = episode.record;
                 let episode_id = record.meta.episode_id.clone();
                 let receipt = archiver_key()
-                    .sign_receipt(corral_wire::auth::CommitReceipt::of(&record.meta, false, 0))
+                    .sign_receipt(corral_wire::auth::CommitReceipt::of(&record.meta, episode.statement.value.content_hash, false, 0))
                     .unwrap();
-                records.send(*record).await.unwrap();
+                records.send(record).await.unwrap();
                 let reply = Message::CommitReply(CommitReply::Committed { episode_id, receipt });
                 request.reply(&reply).await.unwrap();
             }

@@ -10,7 +10,7 @@ use crate::actions::{open_on_w1, within};
 /// Stands in for a coordinator: declares its presence, answers the next hello (Ack), returns it.
 async fn next_hello(bus: &Bus) -> corral_wire::worker_to_coordinator::WorkerHello {
     let _alive = bus.alive(keys::ALIVE_COORDINATOR).await.unwrap();
-    let hellos = bus.queryable(keys::COORDINATOR_WORKER, 8).await.unwrap();
+    let hellos = bus.queryable(keys::COORDINATOR_WORKERS, 8).await.unwrap();
     let request = within(20, "a hello", hellos.recv()).await.unwrap();
     let Message::WorkerHello(hello) = request.message.clone() else {
         panic!("not a hello: {}", request.message.kind());
