@@ -37,7 +37,7 @@ use std::sync::mpsc as std_mpsc;
 
 use corral_bus::{Bus, BusConfig, keys};
 use corral_dataset::provenance::Provenance;
-use corral_dataset::validate::{GateConfig, check_episode};
+use corral_dataset::validate::{GateConfig, check_episode, content_duplicate};
 use corral_dataset::{
     CommitOutcome, CommitTags, DatasetError, DatasetSummary, DatasetWriter, Validation,
     WriterOptions,
@@ -289,7 +289,13 @@ pub fn archive_episode(
         Ok(signer) => trust.learn(signer),
         Err(refusal) => return Ok(Archived::Unproven(refusal)),
     }
-    let report = check_episode(record, gate);
+    let mut report = check_episode(record, gate);
+    let fingerprint = corral_dataset::content_fingerprint(record);
+    if let Some(first) = writer.content_duplicate_of(&fingerprint)
+        && first != episode_id.as_str()
+    {
+        report.add(content_duplicate(first));
+    }
     let validation = if report.passed() {
         Validation::Passed
     } else {
@@ -317,6 +323,7 @@ pub fn archive_episode(
     let tags = CommitTags {
         validation: validation.clone(),
         provenance: Some(provenance.to_tag()),
+        gate_version: Some(corral_dataset::verdicts::GATE_VERSION),
         ..CommitTags::default()
     };
     match writer.commit_with(record, &tags) {

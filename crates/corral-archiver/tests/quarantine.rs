@@ -242,6 +242,86 @@ fn a_defective_episode_is_committed_in_quarantine_with_its_reason() {
     assert!(text.contains("action_out_of_bounds"), "{text}");
 }
 
+/// The same demonstration arriving again under another session (here: a coordinator restored
+/// from an old state granted the same seed base twice) is kept in quarantine as a content
+/// duplicate naming the first copy, and never counted; the first copy is untouched.
+#[test]
+fn the_same_demonstration_under_another_id_is_quarantined_as_a_content_duplicate() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("ds");
+    let gate = GateConfig::default();
+    let mut writer = DatasetWriter::create_or_open(&dir, WriterOptions::default()).unwrap();
+    let site = Site::new(1);
+    let mut trust = site.trust();
+    let first = episode("s1-e000", 10);
+    let archived = archive_episode(
+        &mut writer,
+        &site.sign(first.clone()),
+        &gate,
+        &site.archiver,
+        &mut trust,
+    )
+    .unwrap();
+    assert!(committed(&archived));
+
+    let mut again = site.grant.grant.clone();
+    again.session_id = "s2".into();
+    let second_site = Site {
+        grant: site.coordinator.sign_grant(again).unwrap(),
+        coordinator: SigningKey::from_seed([1; 32]),
+        worker: SigningKey::from_seed([2; 32]),
+        archiver: SigningKey::from_seed([3; 32]),
+        worker_keys: site.worker_keys.clone(),
+    };
+    let mut copy = first.clone();
+    copy.meta.episode_id = "s2-e000".into();
+    copy.meta.session_id = "s2".into();
+    for s in &mut copy.steps {
+        s.episode_id = "s2-e000".into();
+        s.times.worker_wall_ns += 5_000_000_000;
+    }
+    let archived = archive_episode(
+        &mut writer,
+        &second_site.sign(copy.clone()),
+        &gate,
+        &site.archiver,
+        &mut trust,
+    )
+    .unwrap();
+    let Archived::Quarantined {
+        written, reasons, ..
+    } = archived
+    else {
+        panic!("not quarantined: {archived:?}");
+    };
+    assert!(written);
+    assert_eq!(reasons.len(), 1, "{reasons:?}");
+    assert!(
+        reasons[0].starts_with("content_duplicate:") && reasons[0].contains("s1-e000"),
+        "{reasons:?}"
+    );
+    // Re-sending the first copy is still a plain re-send, not a duplicate of itself.
+    let archived = archive_episode(
+        &mut writer,
+        &site.sign(first),
+        &gate,
+        &site.archiver,
+        &mut trust,
+    )
+    .unwrap();
+    assert!(
+        matches!(archived, Archived::Committed { written: false, .. }),
+        "{archived:?}"
+    );
+    writer.finish().unwrap();
+    let reader = DatasetReader::open(&dir).unwrap();
+    assert_eq!(
+        reader.entry("s1-e000").unwrap().validation,
+        Validation::Passed
+    );
+    assert!(reader.entry("s2-e000").unwrap().validation.is_quarantined());
+}
+
 /// Every way an episode's provenance can fail is refused by the archiver, naming the check, and
 /// nothing of it is stored; the untouched episode (the control) is committed, and the stored
 /// dataset verifies offline against the site's coordinator key only.

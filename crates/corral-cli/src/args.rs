@@ -308,6 +308,10 @@ pub enum DatasetCommand {
         /// Print the summary as JSON.
         #[arg(long)]
         json: bool,
+        /// Report only the verdicts stored at commit, without re-running the gate on every
+        /// episode (reads no episode data: instant on any size).
+        #[arg(long)]
+        stored: bool,
     },
     /// Re-run the validation gate on every episode and print the findings; exits non-zero if
     /// any episode fails.

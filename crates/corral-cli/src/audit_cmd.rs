@@ -71,7 +71,7 @@ fn progress_bar() -> indicatif::ProgressBar {
 }
 
 /// Runs the audit and prints or writes the report.
-pub fn run(args: AuditArgs) -> anyhow::Result<()> {
+pub fn run(args: AuditArgs, file: &crate::config::FileConfig) -> anyhow::Result<()> {
     if !(args.max_share > 0.0 && args.max_share <= 1.0) {
         anyhow::bail!("--max-share must be in (0, 1], got {}", args.max_share);
     }
@@ -82,6 +82,7 @@ pub fn run(args: AuditArgs) -> anyhow::Result<()> {
     let options = AuditOptions {
         max_share: args.max_share,
         outlier_z: args.outlier_z,
+        gate: crate::dataset_cmd::gate_config(file)?,
         ..AuditOptions::default()
     };
     let bar = progress_bar();

@@ -10,7 +10,8 @@ use corral_dataset::filter::{Filter, ValidationFilter, filter_dataset, parse_tim
 use corral_dataset::merge::{Progress, merge};
 use corral_dataset::recover::recover;
 use corral_dataset::stats::{GroupBy, dataset_stats};
-use corral_dataset::validate::{GateConfig, GateReport, check_episode};
+use corral_dataset::validate::GateConfig;
+use corral_dataset::verdicts::{EpisodeVerdict, judge_dataset};
 use corral_dataset::{DatasetReader, WriterOptions};
 use serde::Serialize;
 
@@ -29,10 +30,17 @@ macro_rules! say {
 }
 
 /// `corral dataset info`: the summary, as text or JSON (`| head` stops it quietly).
-pub fn info(path: &Path, json: bool) -> anyhow::Result<()> {
+pub fn info(path: &Path, json: bool, stored: bool, file: &FileConfig) -> anyhow::Result<()> {
     let reader = corral_dataset::DatasetReader::open(path)
         .with_context(|| format!("while opening {}", path.display()))?;
-    let info = reader.info().context("while reading the dataset")?;
+    let mut info = reader.info().context("while reading the dataset")?;
+    if !stored {
+        let gate = gate_config(file)?;
+        let bar = progress_bar("checking");
+        let verdicts = judge_dataset(&reader, &gate, &mut update(&bar));
+        bar.finish_and_clear();
+        info.set_current(&verdicts);
+    }
     if json {
         let text = serde_json::to_string_pretty(&info).context("while writing the summary")?;
         say!("{text}");
@@ -175,76 +183,87 @@ pub fn gate_config(file: &FileConfig) -> anyhow::Result<GateConfig> {
 }
 
 #[derive(Serialize)]
-struct EpisodeVerdict {
-    episode_id: String,
-    /// What the dataset says (the archiver's verdict when it was committed).
-    stored: &'static str,
-    /// What the gate says now.
-    passed: bool,
-    report: GateReport,
-}
-
-#[derive(Serialize)]
-struct ValidateSummary {
+struct ValidateSummary<'a> {
     dataset: PathBuf,
     episodes: usize,
     failed: usize,
-    gate: GateConfig,
-    results: Vec<EpisodeVerdict>,
+    /// Episodes whose verdict stored at commit differs from the current one.
+    judged_differently: usize,
+    gate_version: u32,
+    gate: &'a GateConfig,
+    results: &'a [EpisodeVerdict],
+    unreadable: &'a [corral_dataset::verdicts::Unreadable],
 }
 
 /// `corral dataset validate`.
 pub fn validate(args: ValidateArgs, file: &FileConfig) -> anyhow::Result<()> {
     let gate = gate_config(file)?;
     let reader = open(&args.path)?;
-    let mut results = Vec::new();
-    let entries = reader.entries();
     let bar = progress_bar("validating");
-    let mut show = update(&bar);
-    let total = entries.iter().map(|e| e.data_bytes).sum();
-    let mut done = 0;
-    for entry in entries {
-        show(Progress { done, total });
-        done += entry.data_bytes;
-        let id = entry.meta.episode_id.clone();
-        let record = reader
-            .read_episode(&id)
-            .with_context(|| format!("while reading episode {id}"))?;
-        let report = check_episode(&record, &gate);
-        results.push(EpisodeVerdict {
-            episode_id: id,
-            stored: entry.validation.tag(),
-            passed: report.passed(),
-            report,
-        });
-    }
-    drop(show);
+    let verdicts = judge_dataset(&reader, &gate, &mut update(&bar));
     bar.finish_and_clear();
-    let failed = results.iter().filter(|r| !r.passed).count();
+    let failed = verdicts.episodes.iter().filter(|r| !r.passed).count();
     let summary = ValidateSummary {
         dataset: args.path.clone(),
-        episodes: results.len(),
+        episodes: verdicts.episodes.len(),
         failed,
-        gate,
-        results,
+        judged_differently: verdicts.disagreeing().count(),
+        gate_version: verdicts.gate_version,
+        gate: &verdicts.gate,
+        results: &verdicts.episodes,
+        unreadable: &verdicts.unreadable,
     };
     if args.json {
         print_json(&summary)?;
     } else {
-        for r in &summary.results {
-            if r.passed {
+        for r in summary.results {
+            if r.passed && !r.disagrees() {
                 continue;
             }
-            say!("{}  FAILED (stored as {})", r.episode_id, r.stored);
+            if r.passed {
+                say!(
+                    "{}  passes now (stored as {} by gate v{})",
+                    r.episode_id,
+                    r.stored,
+                    r.stored_gate
+                );
+                for reason in &r.stored_reasons {
+                    say!("    stored: {reason}");
+                }
+                continue;
+            }
+            say!(
+                "{}  FAILED (stored as {} by gate v{})",
+                r.episode_id,
+                r.stored,
+                r.stored_gate
+            );
             for f in &r.report.findings {
                 say!("    {f}");
             }
         }
+        for u in summary.unreadable {
+            say!("{}  UNREADABLE: {}", u.episode_id, u.error);
+        }
         say!(
-            "{} episodes checked: {} passed, {} failed",
+            "{} episodes checked by gate v{}: {} passed, {} failed, {} judged differently from \
+             their stored verdict{}",
             summary.episodes,
+            summary.gate_version,
             summary.episodes - failed,
-            failed
+            failed,
+            summary.judged_differently,
+            if summary.unreadable.is_empty() {
+                String::new()
+            } else {
+                format!(", {} unreadable", summary.unreadable.len())
+            }
+        );
+    }
+    if !summary.unreadable.is_empty() {
+        bail!(
+            "{} episodes could not be read (see above)",
+            summary.unreadable.len()
         );
     }
     if failed > 0 {
@@ -344,15 +363,24 @@ pub fn merge_cmd(args: MergeArgs) -> anyhow::Result<()> {
     }
     say!(
         "{}: {} episodes ({} shards copied as they were with {} episodes, {} episodes \
-         rewritten), {} duplicates dropped, {} renamed",
+         rewritten), {} duplicates dropped, {} content duplicates dropped, {} renamed",
         summary.output.display(),
         summary.episodes,
         summary.shards_copied,
         summary.episodes_copied,
         summary.episodes_rewritten,
         summary.duplicates,
+        summary.content_duplicates.len(),
         summary.renamed.len()
     );
+    for d in &summary.content_duplicates {
+        say!(
+            "  dropped {} (from {}): the same demonstration as {}",
+            d.episode_id,
+            d.dataset.display(),
+            d.same_as
+        );
+    }
     for r in &summary.renamed {
         say!(
             "  renamed {} → {} (from {})",

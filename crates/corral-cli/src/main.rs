@@ -171,13 +171,15 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Teleop(args) => teleop_cmd::run(args, &file).await,
-        Command::Dataset(DatasetCommand::Info { path, json }) => dataset_cmd::info(&path, json),
+        Command::Dataset(DatasetCommand::Info { path, json, stored }) => {
+            dataset_cmd::info(&path, json, stored, &file)
+        }
         Command::Dataset(DatasetCommand::Validate(args)) => dataset_cmd::validate(args, &file),
         Command::Dataset(DatasetCommand::Stats(args)) => dataset_cmd::stats(args),
         Command::Dataset(DatasetCommand::Merge(args)) => dataset_cmd::merge_cmd(args),
         Command::Dataset(DatasetCommand::Filter(args)) => dataset_cmd::filter(args),
         Command::Dataset(DatasetCommand::Recover(args)) => dataset_cmd::recover_cmd(args),
-        Command::Dataset(DatasetCommand::Audit(args)) => audit_cmd::run(args),
+        Command::Dataset(DatasetCommand::Audit(args)) => audit_cmd::run(args, &file),
         Command::Dataset(DatasetCommand::Augment(args)) => augment_cmd::run(args),
         Command::Dataset(DatasetCommand::Export(args)) => export_cmd::run(args),
         Command::Dataset(DatasetCommand::Verify(args)) => keys_cmd::verify(args),

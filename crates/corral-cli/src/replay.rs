@@ -19,14 +19,17 @@
 //! equal; infinite when a value is missing on one side, the shapes differ, or a flag differs):
 //! the state before the step (joint positions and velocities, end-effector pose, gripper width
 //! and force, every object's pose), then after applying the step's action the executed action,
-//! the reward, success and the simulated time; and that the episode ends on its last recorded
-//! step and not before.
+//! the reward, success and the simulated time; that the task does not end the episode before
+//! its last recorded step; and, at the last step, the episode's `success` tag and `outcome`:
+//! an episode the task ended is `success`, `failure` (terminated) or `truncated` as the task
+//! says; one the operator ended with `EndEpisode` while the task was running is `success` or
+//! `failure` by the task's verdict at that step, never `truncated`.
 
 use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use corral_sim::{EnvConfig, Observed, StepResult};
-use corral_wire::record::{EpisodeMeta, GripperState, ObjectState, Pose, Step};
+use corral_wire::record::{EpisodeMeta, EpisodeOutcome, GripperState, ObjectState, Pose, Step};
 use corral_wire::worker_to_archiver::EpisodeRecord;
 use serde::Serialize;
 
@@ -193,8 +196,12 @@ pub fn replay(record: &EpisodeRecord, tolerance: f64) -> anyhow::Result<ReplayRe
             }
         };
         compare_result(&mut worst, index, &result, step);
-        if result.done() != (i == last) {
+        if result.done() && i != last {
+            // The task ended the episode here, yet more steps were recorded.
             worst.note(index, "done", f64::INFINITY);
+        }
+        if i == last {
+            compare_ending(&mut worst, index, &result, meta);
         }
         compared += 1;
         if result.done() {
@@ -216,6 +223,19 @@ pub fn replay(record: &EpisodeRecord, tolerance: f64) -> anyhow::Result<ReplayRe
         tolerance,
         ok: max <= tolerance,
     })
+}
+
+/// How the episode ended against the re-simulation of its last step. The task ends an episode
+/// by success, failure or truncation; the operator ends one early with `EndEpisode`, and then
+/// the outcome is the task's verdict at that step (`success` or `failure`), never `truncated`.
+fn compare_ending(w: &mut Worst, index: u32, result: &StepResult, meta: &EpisodeMeta) {
+    // The task's outcome where it ended the episode, or its verdict on a running one (success
+    // holds at this step, or not).
+    let expected = result.outcome().unwrap_or(EpisodeOutcome::Failure);
+    if meta.outcome != expected {
+        w.note(index, "outcome", f64::INFINITY);
+    }
+    w.flag(index, "success (episode)", result.success, meta.success);
 }
 
 /// The largest divergence seen so far (the first one wins ties).
@@ -381,7 +401,7 @@ mod tests {
         let mut frames = env.frames().unwrap();
         let mut steps = Vec::new();
         let mut current = None;
-        loop {
+        let last = loop {
             // No action yet on the first tick, then a fresh one every `hold` ticks.
             if !steps.is_empty() && steps.len() % hold == 0 {
                 current = Some(op.act(&observed));
@@ -409,11 +429,13 @@ mod tests {
                 objects: observed.objects.clone(),
             });
             if r.done() {
-                break;
+                break r;
             }
             observed = r.observed;
-        }
+        };
         let spec = env.spec().clone();
+        // As the worker labels an episode the task ended.
+        let outcome = last.outcome().unwrap();
         EpisodeRecord {
             meta: EpisodeMeta {
                 episode_id: "e".into(),
@@ -424,8 +446,8 @@ mod tests {
                 instruction: spec.instruction.clone(),
                 control_rate_hz: spec.control_rate_hz,
                 seed,
-                success: true,
-                outcome: EpisodeOutcome::Success,
+                success: last.success,
+                outcome,
                 length: steps.len() as u32,
                 started_at_ns: 0,
                 ended_at_ns: 0,
@@ -456,6 +478,60 @@ mod tests {
         let mut r = record(corral_sim::PENDULUM_SWINGUP, 2, 1);
         r.meta.env_config.clear();
         assert!(replay(&r, 0.0).unwrap().ok);
+    }
+
+    /// The operator ended the episode with `EndEpisode` before the task did: the recording
+    /// stops while the task is running, and its outcome is the task's verdict at that step.
+    fn ended_by_the_operator(task: &str, steps: usize) -> EpisodeRecord {
+        let mut r = record(task, 4, 1);
+        r.steps.truncate(steps);
+        let success = r.steps[steps - 1].success;
+        r.meta.length = steps as u32;
+        r.meta.success = success;
+        r.meta.outcome = if success {
+            EpisodeOutcome::Success
+        } else {
+            EpisodeOutcome::Failure
+        };
+        r
+    }
+
+    #[test]
+    fn an_episode_the_operator_ended_replays_without_divergence() {
+        for &task in corral_sim::tasks() {
+            let r = ended_by_the_operator(task, 12);
+            let report = replay(&r, 0.0).unwrap();
+            assert!(report.ok, "{task}: {report:?}");
+            assert_eq!(report.max_divergence, 0.0, "{task}: {report:?}");
+        }
+    }
+
+    #[test]
+    fn a_success_or_outcome_the_recording_contradicts_diverges() {
+        let task = corral_sim::PENDULUM_SWINGUP;
+        let mut r = ended_by_the_operator(task, 12);
+        assert!(!r.meta.success);
+        // Labelled a success while the task's verdict at the last step was failure.
+        r.meta.success = true;
+        r.meta.outcome = EpisodeOutcome::Success;
+        let report = replay(&r, 0.0).unwrap();
+        assert!(!report.ok);
+        let first = report.first.unwrap();
+        assert_eq!(
+            (first.step, first.field.as_str()),
+            (11, "outcome"),
+            "{first:?}"
+        );
+        // Truncated, though the task had not reached its step limit.
+        let mut r = ended_by_the_operator(task, 12);
+        r.meta.outcome = EpisodeOutcome::Truncated;
+        let first = replay(&r, 0.0).unwrap().first.unwrap();
+        assert_eq!(first.field, "outcome");
+        // The success tag alone flipped.
+        let mut r = record(task, 4, 1);
+        r.meta.success = !r.meta.success;
+        let first = replay(&r, 0.0).unwrap().first.unwrap();
+        assert_eq!(first.field, "success (episode)");
     }
 
     #[test]

@@ -44,6 +44,7 @@ use serde::Serialize;
 
 pub use html::render_html;
 
+use crate::validate::{Duplicates, GateConfig};
 use crate::{DatasetError, DatasetReader};
 
 /// Two-sided 95 % normal quantile, used by [`wilson_interval`].
@@ -68,6 +69,8 @@ pub struct AuditOptions {
     /// Fewest episodes (with a value for the metric) a task × embodiment needs before outliers
     /// are looked for in it.
     pub outlier_min_episodes: usize,
+    /// The validation gate the audit re-runs on every episode.
+    pub gate: GateConfig,
 }
 
 impl Default for AuditOptions {
@@ -76,6 +79,7 @@ impl Default for AuditOptions {
             max_share: 0.5,
             outlier_z: 3.5,
             outlier_min_episodes: 5,
+            gate: GateConfig::default(),
         }
     }
 }
@@ -161,9 +165,13 @@ pub struct EpisodeMetrics {
     /// when the operator's clock runs ahead of the worker's).
     #[serde(skip)]
     pub latencies_ns: Vec<i64>,
-    /// Quarantine reasons from the episode's `validation` tag: empty when it passed, `None` when
-    /// not known (metrics built without a dataset).
+    /// What the current gate finds (`code: detail` each, content duplicates included): empty
+    /// when it passes, `None` when not known (metrics built without a dataset).
     pub quarantine_reasons: Option<Vec<String>>,
+    /// The reasons stored at commit (the `validation` tag; empty when it passed), `None` when
+    /// not known.
+    #[serde(skip)]
+    pub stored_reasons: Option<Vec<String>>,
 }
 
 /// Per-dimension normalisers of an action space.
@@ -308,6 +316,7 @@ impl EpisodeMetrics {
             lockstep: meta.lockstep,
             latencies_ns: latencies,
             quarantine_reasons: None,
+            stored_reasons: None,
         }
     }
 }
@@ -502,17 +511,27 @@ pub struct QuarantinedEpisode {
     pub reasons: Vec<String>,
 }
 
-/// The validation section of a report.
+/// The validation section of a report: the current gate's verdicts (re-run by the audit), and
+/// the verdicts stored at commit beside them.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ValidationSummary {
     /// Whether any episode carries validation results; when false the other fields are empty.
     pub available: bool,
-    /// Episodes that passed.
+    /// Version of the gate that made the current verdicts.
+    pub gate_version: u32,
+    /// Episodes the current gate passes.
     pub passed: u64,
-    /// Quarantined episodes per reason.
+    /// Failing episodes per reason.
     pub reasons: BTreeMap<String, u64>,
-    /// Every quarantined episode.
+    /// Every episode the current gate fails.
     pub quarantined: Vec<QuarantinedEpisode>,
+    /// Episodes stored as passed at commit.
+    pub stored_passed: u64,
+    /// Episodes stored as quarantined at commit.
+    pub stored_quarantined: u64,
+    /// Episodes whose stored verdict differs from the current one (other defect codes, or pass
+    /// against fail).
+    pub judged_differently: Vec<String>,
 }
 
 /// An episode the audit could not read (listed, not fatal: the audit covers the rest).
@@ -915,15 +934,29 @@ fn plan_report(
 fn validation_summary(episodes: &[EpisodeMetrics]) -> ValidationSummary {
     let mut summary = ValidationSummary {
         available: false,
+        gate_version: crate::verdicts::GATE_VERSION,
         passed: 0,
         reasons: BTreeMap::new(),
         quarantined: Vec::new(),
+        stored_passed: 0,
+        stored_quarantined: 0,
+        judged_differently: Vec::new(),
     };
     for e in episodes {
         let Some(reasons) = &e.quarantine_reasons else {
             continue;
         };
         summary.available = true;
+        if let Some(stored) = &e.stored_reasons {
+            if stored.is_empty() {
+                summary.stored_passed += 1;
+            } else {
+                summary.stored_quarantined += 1;
+            }
+            if crate::validate::defect_codes(stored) != crate::validate::defect_codes(reasons) {
+                summary.judged_differently.push(e.episode_id.clone());
+            }
+        }
         if reasons.is_empty() {
             summary.passed += 1;
             continue;
@@ -956,6 +989,7 @@ pub fn audit_dir(
     let mut metrics = Vec::with_capacity(entries.len());
     let mut unreadable = Vec::new();
     let mut augmented = Vec::new();
+    let mut duplicates = Duplicates::default();
     for (done, entry) in entries.iter().enumerate() {
         let id = &entry.meta.episode_id;
         if crate::augment::is_augmented(entry) {
@@ -966,7 +1000,14 @@ pub fn audit_dir(
         match reader.read_episode(id) {
             Ok(record) => {
                 let mut m = EpisodeMetrics::from_record(&record);
-                m.quarantine_reasons = Some(entry.validation.reasons().to_vec());
+                let gate = crate::verdicts::judge_episode(
+                    &record,
+                    reader.raw_tags(id),
+                    &options.gate,
+                    &mut duplicates,
+                );
+                m.quarantine_reasons = Some(gate.reasons());
+                m.stored_reasons = Some(entry.validation.reasons().to_vec());
                 metrics.push(m);
             }
             Err(e) => unreadable.push(UnreadableEpisode {
@@ -1258,12 +1299,25 @@ impl fmt::Display for AuditReport {
 
         writeln!(f)?;
         if self.validation.available {
+            let v = &self.validation;
             writeln!(
                 f,
-                "Validation: {} passed, {} quarantined",
-                self.validation.passed,
-                self.validation.quarantined.len()
+                "Validation (current gate v{}): {} pass, {} fail",
+                v.gate_version,
+                v.passed,
+                v.quarantined.len()
             )?;
+            if v.judged_differently.is_empty() {
+                writeln!(f, "  the verdicts stored at commit agree")?;
+            } else {
+                writeln!(
+                    f,
+                    "  stored at commit: {} passed, {} quarantined; judged differently now: {}",
+                    v.stored_passed,
+                    v.stored_quarantined,
+                    v.judged_differently.join(", ")
+                )?;
+            }
             for (reason, n) in &self.validation.reasons {
                 writeln!(f, "  {n:>6}  {reason}")?;
             }

@@ -818,6 +818,7 @@ pub fn augment_dataset_with(
                     stats: None,
                     provenance: None,
                     derivation,
+                    gate_version: Some(crate::verdicts::GATE_VERSION),
                 };
                 if writer.commit_with(&copy, &tags)? == CommitOutcome::Written {
                     summary.quarantined += u64::from(validation.is_quarantined());

@@ -1,4 +1,5 @@
-//! The content hash that makes commits idempotent.
+//! The content hash that makes commits idempotent, and the content fingerprint that finds the
+//! same demonstration under another id.
 //!
 //! `content_hash = hex(blake3(canonical(EpisodeRecord)))`, where the canonical encoding is the
 //! wire protocol's bincode layout of the record (little-endian, fixed-width integers, `u64`
@@ -26,6 +27,23 @@ use corral_wire::worker_to_archiver::EpisodeRecord;
 pub fn content_hash(episode: &EpisodeRecord) -> String {
     let mut out = Canonical(blake3::Hasher::new());
     out.episode(episode);
+    out.0.finalize().to_hex().to_string()
+}
+
+/// Prefix of the fingerprint's hash input, so that it can never equal a content hash.
+const FINGERPRINT_DOMAIN: &[u8] = b"corral-fingerprint-v1\0";
+
+/// Hex blake3 of what the episode *did*, independent of who, where and under which id: the
+/// seed, the simulator configuration and, per step, the index, sim time, robot and object
+/// state, gripper, commanded and executed action, reward and success flag
+/// (`docs/dataset-format.md` §5.1). Ids, operator, session, worker, instruction, wall-clock
+/// times, action sequence numbers and camera frames are left out: a copy of an episode under a
+/// new id, re-tagged, re-encoded or re-timed, has the same fingerprint; two real
+/// demonstrations never do.
+pub fn content_fingerprint(episode: &EpisodeRecord) -> String {
+    let mut out = Canonical(blake3::Hasher::new());
+    out.0.put(FINGERPRINT_DOMAIN);
+    out.fingerprint(episode);
     out.0.finalize().to_hex().to_string()
 }
 
@@ -108,6 +126,114 @@ impl<S: Sink> Canonical<S> {
         self.len(steps.len());
         for step in steps {
             self.step(step);
+        }
+    }
+
+    /// The fingerprint's input after its domain prefix (see [`content_fingerprint`]). Every
+    /// field is named, so a new one is a compile error until it is decided here.
+    pub(crate) fn fingerprint(&mut self, episode: &EpisodeRecord) {
+        let EpisodeRecord { meta, steps } = episode;
+        let EpisodeMeta {
+            episode_id: _,
+            task_id: _,
+            operator_id: _,
+            proficiency: _,
+            embodiment: _,
+            instruction: _,
+            control_rate_hz: _,
+            seed,
+            success: _,
+            outcome: _,
+            length: _,
+            started_at_ns: _,
+            ended_at_ns: _,
+            session_id: _,
+            worker_id: _,
+            software_version: _,
+            joint_names: _,
+            action_space: _,
+            env_config,
+            lockstep: _,
+        } = meta;
+        self.u64(*seed);
+        self.str(env_config);
+        self.len(steps.len());
+        for step in steps {
+            let Step {
+                episode_id: _,
+                task_id: _,
+                index,
+                times,
+                state,
+                gripper,
+                action_commanded,
+                action_seq: _,
+                action_executed,
+                reward,
+                success,
+                images: _,
+                objects,
+            } = step;
+            self.u32(*index);
+            self.f64(times.sim_time_s);
+            self.robot_state(state);
+            self.gripper(gripper.as_ref());
+            self.opt_action(action_commanded.as_ref());
+            self.f64s(action_executed);
+            self.f64(*reward);
+            self.bool(*success);
+            self.objects(objects);
+        }
+    }
+
+    fn robot_state(&mut self, state: &RobotState) {
+        let RobotState {
+            joint_positions,
+            joint_velocities,
+            ee_pose,
+        } = state;
+        self.f64s(joint_positions);
+        self.f64s(joint_velocities);
+        match ee_pose {
+            None => self.u8(0),
+            Some(Pose {
+                position,
+                orientation,
+            }) => {
+                self.u8(1);
+                self.f64_array(position);
+                self.f64_array(orientation);
+            }
+        }
+    }
+
+    fn gripper(&mut self, gripper: Option<&GripperState>) {
+        match gripper {
+            None => self.u8(0),
+            Some(GripperState { width_m, force_n }) => {
+                self.u8(1);
+                self.f64(*width_m);
+                self.f64(*force_n);
+            }
+        }
+    }
+
+    fn opt_action(&mut self, action: Option<&ActionPayload>) {
+        match action {
+            None => self.u8(0),
+            Some(action) => {
+                self.u8(1);
+                self.action(action);
+            }
+        }
+    }
+
+    fn objects(&mut self, objects: &[ObjectState]) {
+        self.len(objects.len());
+        for ObjectState { name, pose } in objects {
+            self.str(name);
+            self.f64_array(&pose.position);
+            self.f64_array(&pose.orientation);
         }
     }
 
@@ -212,39 +338,9 @@ impl<S: Sink> Canonical<S> {
         self.u64(*worker_wall_ns);
         self.opt_u64(*operator_sent_ns);
         self.opt_u64(*worker_received_ns);
-        let RobotState {
-            joint_positions,
-            joint_velocities,
-            ee_pose,
-        } = state;
-        self.f64s(joint_positions);
-        self.f64s(joint_velocities);
-        match ee_pose {
-            None => self.u8(0),
-            Some(Pose {
-                position,
-                orientation,
-            }) => {
-                self.u8(1);
-                self.f64_array(position);
-                self.f64_array(orientation);
-            }
-        }
-        match gripper {
-            None => self.u8(0),
-            Some(GripperState { width_m, force_n }) => {
-                self.u8(1);
-                self.f64(*width_m);
-                self.f64(*force_n);
-            }
-        }
-        match action_commanded {
-            None => self.u8(0),
-            Some(action) => {
-                self.u8(1);
-                self.action(action);
-            }
-        }
+        self.robot_state(state);
+        self.gripper(gripper.as_ref());
+        self.opt_action(action_commanded.as_ref());
         self.opt_u64(*action_seq);
         self.f64s(action_executed);
         self.f64(*reward);
@@ -253,12 +349,7 @@ impl<S: Sink> Canonical<S> {
         for image in images {
             self.image(image);
         }
-        self.len(objects.len());
-        for ObjectState { name, pose } in objects {
-            self.str(name);
-            self.f64_array(&pose.position);
-            self.f64_array(&pose.orientation);
-        }
+        self.objects(objects);
     }
 
     fn action(&mut self, action: &ActionPayload) {

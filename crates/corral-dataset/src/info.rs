@@ -36,6 +36,26 @@ pub struct DatasetInfo {
     pub bytes_on_disk: u64,
     /// Every shard, in order.
     pub shards: Vec<ShardInfo>,
+    /// The current gate's verdicts, when it was re-run ([`DatasetInfo::set_current`]); the
+    /// counts above are the verdicts stored at commit.
+    pub current: Option<CurrentVerdicts>,
+}
+
+/// What the current gate says of the dataset's episodes.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct CurrentVerdicts {
+    /// The gate's version ([`crate::verdicts::GATE_VERSION`]).
+    pub gate_version: u32,
+    /// Episodes it passes.
+    pub passed: u64,
+    /// Episodes it fails.
+    pub failed: u64,
+    /// Failing episodes per defect code.
+    pub failing_checks: BTreeMap<String, u64>,
+    /// Episodes whose stored verdict differs from the current one.
+    pub judged_differently: u64,
+    /// Episodes that could not be read, so not judged.
+    pub unreadable: u64,
 }
 
 /// One shard file.
@@ -76,6 +96,7 @@ impl DatasetInfo {
             tasks: BTreeMap::new(),
             bytes_on_disk,
             shards,
+            current: None,
         };
         for e in episodes {
             info.steps += u64::from(e.length);
@@ -89,19 +110,26 @@ impl DatasetInfo {
                 Validation::Passed => info.passed += 1,
                 Validation::Quarantined(reasons) => {
                     info.quarantined += 1;
-                    let mut codes: Vec<&str> = reasons
-                        .iter()
-                        .map(|r| r.split(':').next().unwrap_or(r).trim())
-                        .collect();
-                    codes.sort_unstable();
-                    codes.dedup();
-                    for code in codes {
+                    for code in crate::validate::defect_codes(reasons) {
                         *info.quarantine_reasons.entry(code.to_owned()).or_default() += 1;
                     }
                 }
             }
         }
         info
+    }
+
+    /// Adds the current gate's verdicts (from [`crate::verdicts::judge_dataset`]).
+    pub fn set_current(&mut self, verdicts: &crate::verdicts::DatasetVerdicts) {
+        let counts = verdicts.current();
+        self.current = Some(CurrentVerdicts {
+            gate_version: verdicts.gate_version,
+            passed: counts.passed,
+            failed: counts.failed,
+            failing_checks: counts.by_code,
+            judged_differently: verdicts.disagreeing().count() as u64,
+            unreadable: verdicts.unreadable.len() as u64,
+        });
     }
 
     /// Fraction of episodes that succeeded, in `[0, 1]`; `None` for an empty dataset.
@@ -159,11 +187,38 @@ impl fmt::Display for DatasetInfo {
             )?,
             None => writeln!(f, "success rate   -")?,
         }
-        writeln!(
-            f,
-            "validation     {} passed, {} quarantined",
-            self.passed, self.quarantined
-        )?;
+        match &self.current {
+            None => writeln!(
+                f,
+                "validation     {} passed, {} quarantined (stored at commit, not re-checked)",
+                self.passed, self.quarantined
+            )?,
+            Some(c) if c.judged_differently == 0 && c.unreadable == 0 => writeln!(
+                f,
+                "validation     {} passed, {} quarantined (stored and current gate v{} agree)",
+                self.passed, self.quarantined, c.gate_version
+            )?,
+            Some(c) => {
+                writeln!(
+                    f,
+                    "validation     current gate v{}: {} pass, {} fail{}",
+                    c.gate_version,
+                    c.passed,
+                    c.failed,
+                    if c.unreadable > 0 {
+                        format!(", {} unreadable", c.unreadable)
+                    } else {
+                        String::new()
+                    }
+                )?;
+                writeln!(
+                    f,
+                    "               stored at commit: {} passed, {} quarantined ({} judged \
+                     differently now)",
+                    self.passed, self.quarantined, c.judged_differently
+                )?;
+            }
+        }
         let unfinished = self.shards.iter().filter(|s| !s.finished).count();
         write!(
             f,
@@ -180,7 +235,12 @@ impl fmt::Display for DatasetInfo {
         table(f, "robot", &self.robots)?;
         table(f, "task", &self.tasks)?;
         if !self.quarantine_reasons.is_empty() {
-            table(f, "quarantine reason", &self.quarantine_reasons)?;
+            table(f, "quarantine reason (stored)", &self.quarantine_reasons)?;
+        }
+        if let Some(c) = &self.current
+            && !c.failing_checks.is_empty()
+        {
+            table(f, "failing check (current gate)", &c.failing_checks)?;
         }
         writeln!(f)?;
         writeln!(

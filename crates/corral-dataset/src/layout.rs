@@ -163,8 +163,8 @@ pub fn episode_metadata_name(episode_id: &str) -> String {
 // Floats.
 
 /// An `f64` in JSON: a number when finite, `"inf"` / `"-inf"` otherwise (JSON has no infinity).
-/// NaN never reaches the writer (commits with NaN are refused); `"nan"` is still read, so a
-/// hand-made file does not fail to parse.
+/// NaN is never stored: the writer refuses episodes with NaN, and the reader refuses `"nan"`
+/// (or any other spelling of NaN) as a corrupt value (`docs/dataset-format.md` §3.1).
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct J64(pub(crate) f64);
 
@@ -220,9 +220,10 @@ pub(crate) fn format_f64(v: f64) -> String {
     }
 }
 
-/// Inverse of [`format_f64`]; also accepts whatever Rust's `f64` parser accepts.
+/// Inverse of [`format_f64`] for the values the format stores: also accepts whatever Rust's
+/// `f64` parser accepts (`1e3`, `infinity`), except NaN, which is never stored.
 pub(crate) fn parse_f64(s: &str) -> Option<f64> {
-    s.parse::<f64>().ok()
+    s.parse::<f64>().ok().filter(|v| !v.is_nan())
 }
 
 fn j64s(v: &[f64]) -> Vec<J64> {
@@ -1600,5 +1601,11 @@ mod tests {
         }
         assert_eq!(format_f64(50.0), "50.0");
         assert_eq!(format_f64(f64::INFINITY), "inf");
+        // NaN is never stored, so never read: every spelling is refused.
+        for text in ["nan", "NaN", "-nan", "+NaN"] {
+            assert_eq!(parse_f64(text).map(f64::to_bits), None, "{text}");
+            let err = serde_json::from_str::<J64>(&format!("\"{text}\"")).unwrap_err();
+            assert!(err.to_string().contains("bad float"), "{err}");
+        }
     }
 }

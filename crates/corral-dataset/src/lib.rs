@@ -116,17 +116,19 @@ pub mod recover;
 mod shard;
 pub mod stats;
 pub mod validate;
+pub mod verdicts;
 mod writer;
 
 pub use audit::{AuditOptions, AuditReport, audit_dir, render_html};
 pub use augment::{AugmentSummary, Transform, augment_dataset, augment_episode};
 pub use error::DatasetError;
-pub use hash::content_hash;
-pub use info::{DatasetInfo, ShardInfo};
+pub use hash::{content_fingerprint, content_hash};
+pub use info::{CurrentVerdicts, DatasetInfo, ShardInfo};
 pub use layout::{EmbodimentDefinition, FORMAT_VERSION, StandardAction, standard_action};
 pub use reader::{DatasetReader, EpisodeEntry};
 pub use writer::{
-    CommitOutcome, CommitTags, DatasetSummary, DatasetWriter, Validation, WriterOptions,
+    CommitOutcome, CommitTags, DatasetSummary, DatasetWriter, FINGERPRINT_TAG, Validation,
+    WriterOptions,
 };
 
 #[cfg(test)]

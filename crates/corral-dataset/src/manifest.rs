@@ -51,6 +51,10 @@ pub(crate) struct ManifestEpisode {
     pub(crate) content_hash: String,
     /// Number of steps.
     pub(crate) length: u64,
+    /// [`crate::content_fingerprint`] of the episode; absent for episodes written before it
+    /// existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub(crate) fingerprint: Option<String>,
 }
 
 impl Manifest {

@@ -5,6 +5,9 @@
 //! order:
 //!
 //! * an episode whose id and content hash were already seen is a **duplicate** and dropped;
+//! * an episode whose content fingerprint ([`crate::content_fingerprint`], from its
+//!   `fingerprint` tag, or computed from its steps where the tag is missing) was already seen
+//!   under another id is a **content duplicate**, dropped and listed;
 //! * an episode whose id was seen with other content is **renamed** deterministically to
 //!   `<id>-m<first 8 hex digits of its content hash>` (more digits if that is taken too), and
 //!   gets a `source` tag `{"dataset": <input path>, "episode_id": <old id>, "content_hash":
@@ -23,11 +26,13 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
+use crate::hash::content_fingerprint;
 use crate::manifest::{Manifest, shard_file_name, sync_dir};
 use crate::provenance::{DERIVATION_TAG, PROVENANCE_TAG};
 use crate::reader::DatasetReader;
 use crate::stats::EpisodeStats;
-use crate::writer::{CommitOutcome, CommitTags, DatasetWriter, WriterOptions};
+use crate::verdicts::GATE_VERSION_TAG;
+use crate::writer::{CommitOutcome, CommitTags, DatasetWriter, FINGERPRINT_TAG, WriterOptions};
 use crate::{DatasetError, DatasetSummary};
 
 /// Where a long operation stands, in bytes of input processed, for a progress bar.
@@ -50,6 +55,17 @@ pub struct Renamed {
     pub to: String,
 }
 
+/// One episode dropped because an earlier one had its content fingerprint.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct ContentDuplicate {
+    /// Input dataset it came from.
+    pub dataset: PathBuf,
+    /// Its id there.
+    pub episode_id: String,
+    /// The id, in the output, of the copy that was kept.
+    pub same_as: String,
+}
+
 /// What a merge did.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
 pub struct MergeSummary {
@@ -59,6 +75,8 @@ pub struct MergeSummary {
     pub episodes: u64,
     /// Episodes dropped as duplicates (same id, same content).
     pub duplicates: u64,
+    /// Episodes dropped as content duplicates (the same demonstration under another id).
+    pub content_duplicates: Vec<ContentDuplicate>,
     /// Episodes renamed because their id was taken by other content.
     pub renamed: Vec<Renamed>,
     /// Shards copied byte for byte.
@@ -127,6 +145,9 @@ pub(crate) fn copy_episode(
         // Kept byte for byte: they are signed statements about the episode as recorded.
         provenance: raw.and_then(|t| t.get(PROVENANCE_TAG)).cloned(),
         derivation: raw.and_then(|t| t.get(DERIVATION_TAG)).cloned(),
+        gate_version: raw
+            .and_then(|t| t.get(GATE_VERSION_TAG))
+            .and_then(|v| v.parse().ok()),
     };
     if let Some((to, source)) = rename {
         record.meta.episode_id = to.to_owned();
@@ -164,11 +185,14 @@ pub fn merge(
 
     // Decide every episode's fate, in input order.
     let mut seen: HashMap<String, String> = HashMap::new();
+    // Fingerprint → output id of the episode kept with it.
+    let mut fingerprints: HashMap<String, String> = HashMap::new();
     let mut plans: Vec<Vec<Plan>> = Vec::new();
     let mut summary = MergeSummary {
         output: output.to_owned(),
         episodes: 0,
         duplicates: 0,
+        content_duplicates: Vec::new(),
         renamed: Vec::new(),
         shards_copied: 0,
         episodes_copied: 0,
@@ -180,11 +204,25 @@ pub fn merge(
         for entry in reader.entries() {
             let id = &entry.meta.episode_id;
             let hash = entry.content_hash;
-            plan.push(match seen.get(id) {
-                Some(h) if h == hash => {
-                    summary.duplicates += 1;
-                    Plan::Drop
-                }
+            if seen.get(id).is_some_and(|h| h == hash) {
+                summary.duplicates += 1;
+                plan.push(Plan::Drop);
+                continue;
+            }
+            let fingerprint = match reader.raw_tags(id).and_then(|t| t.get(FINGERPRINT_TAG)) {
+                Some(f) => f.clone(),
+                None => content_fingerprint(&reader.read_episode(id)?),
+            };
+            if let Some(kept) = fingerprints.get(&fingerprint) {
+                summary.content_duplicates.push(ContentDuplicate {
+                    dataset: input.clone(),
+                    episode_id: id.clone(),
+                    same_as: kept.clone(),
+                });
+                plan.push(Plan::Drop);
+                continue;
+            }
+            let fate = match seen.get(id) {
                 Some(_) => {
                     // The hash comes from a file: take characters, never slice bytes.
                     let hash_len = hash.chars().count();
@@ -217,7 +255,17 @@ pub fn merge(
                     seen.insert(id.clone(), hash.to_owned());
                     Plan::Keep
                 }
-            });
+            };
+            match &fate {
+                Plan::Keep => {
+                    fingerprints.insert(fingerprint, id.clone());
+                }
+                Plan::Rename { to, .. } => {
+                    fingerprints.insert(fingerprint, to.clone());
+                }
+                Plan::Drop => {}
+            }
+            plan.push(fate);
         }
         plans.push(plan);
     }

@@ -182,8 +182,9 @@ impl DatasetReader {
         })
     }
 
-    /// Every tag of the episode's metadata record.
-    pub(crate) fn raw_tags(&self, episode_id: &str) -> Option<&BTreeMap<String, String>> {
+    /// Every tag of the episode's metadata record, those this version does not parse included;
+    /// `None` for an id not in the dataset.
+    pub fn raw_tags(&self, episode_id: &str) -> Option<&BTreeMap<String, String>> {
         let &(s, e) = self.index.get(episode_id)?;
         Some(&self.shards.get(s)?.episodes.get(e)?.raw_tags)
     }

@@ -156,6 +156,10 @@ pub fn recover(
                                 .and_then(|s| EpisodeStats::from_tag(s).ok()),
                             provenance: ep.raw_tags.get(crate::provenance::PROVENANCE_TAG).cloned(),
                             derivation: ep.raw_tags.get(crate::provenance::DERIVATION_TAG).cloned(),
+                            gate_version: ep
+                                .raw_tags
+                                .get(crate::verdicts::GATE_VERSION_TAG)
+                                .and_then(|v| v.parse().ok()),
                         };
                         w.commit_with(&record, &tags)?;
                     }

@@ -17,14 +17,21 @@
 //! * **non-finite numbers** (NaN, ±∞) in state, gripper, commanded and executed actions,
 //!   reward, object poses, sim time and the nominal rate. (±∞ bounds of the action space are
 //!   legitimate: an unbounded dimension.)
-//! * **bounds**: executed actions against the embodiment's own declared `action_space` bounds
-//!   (a commanded action outside them is legitimate: the worker clipped it, and recorded both);
-//!   discrete choices `>= n`.
+//! * **bounds**: executed actions against the embodiment's own declared `action_space` bounds;
+//!   discrete choices `>= n`. A commanded value outside the bounds is not by itself a defect:
+//!   the worker clipped it to the bound and recorded both (`docs/protocol.md`, the `…/action` key). It is one
+//!   when the episode was clipped on more than [`GateConfig::max_clipped_fraction`] of its
+//!   commanded steps (the operator fought the bounds, or a client scaled its input wrongly),
+//!   and when one value lies further outside than [`GateConfig::absurd_command_factor`] times
+//!   the dimension's range (no hand on a stick does that: a bug, or an attack).
 //! * **too short**: fewer than [`GateConfig::min_steps`] steps. A successful classic-control
 //!   episode is never that short: the pendulum must hold upright for 20 steps, the cart-pole
 //!   succeeds by surviving 500.
 //! * **timestamps**: sim time and worker wall time strictly increasing; operator send and
 //!   worker receive times never decreasing.
+//! * **sim-time period**: every step advances simulation time by `1 / control_rate_hz`
+//!   (within [`GateConfig::sim_time_tolerance`] of the period), in lockstep too: a larger step
+//!   means skipped ticks, a smaller one a duplicated or interleaved tick.
 //! * **control rate**: achieved rate `(n − 1) / (wall[n−1] − wall[0])` below
 //!   [`GateConfig::min_rate_fraction`] of `control_rate_hz`. Not applicable to lockstep
 //!   episodes (the worker steps per action, not on its clock): reported in
@@ -33,12 +40,13 @@
 //!   camera whose frame bytes stay identical for more than [`GateConfig::frozen_max_identical`]
 //!   consecutive steps while some joint moved by more than [`GateConfig::frozen_min_motion`].
 //! * **tags**: missing language instruction; missing operator, embodiment, task, session or
-//!   worker tag.
+//!   worker tag; a `success` tag that contradicts the `outcome` (the worker sets both from the
+//!   task's verdict at the last step: success if and only if the outcome is `success`).
 
 use std::collections::BTreeMap;
 use std::fmt;
 
-use corral_wire::record::{ActionKind, ActionSpace, EpisodeMeta, Step};
+use corral_wire::record::{ActionKind, ActionSpace, EpisodeMeta, EpisodeOutcome, Step};
 use corral_wire::teleop_to_worker::ActionPayload;
 use corral_wire::worker_to_archiver::EpisodeRecord;
 use serde::{Deserialize, Serialize};
@@ -59,6 +67,15 @@ pub struct GateConfig {
     /// Motion that makes a repeated frame suspicious: the largest range of any joint position
     /// over the run of identical frames, rad or m. Default 0.1.
     pub frozen_min_motion: f64,
+    /// Largest share of the commanded steps on which the worker had to clip the command to the
+    /// action-space bounds, in `[0, 1]`. Default 0.25.
+    pub max_clipped_fraction: f64,
+    /// A commanded value further outside its bound than this many times the dimension's range
+    /// (`high − low`; 1 for a dimension of zero range) is absurd. Default 1000.
+    pub absurd_command_factor: f64,
+    /// Largest deviation of a step-to-step increase of `sim_time_s` from the period
+    /// `1 / control_rate_hz`, as a fraction of the period, in `[0, 1)`. Default 0.01.
+    pub sim_time_tolerance: f64,
 }
 
 impl Default for GateConfig {
@@ -68,6 +85,9 @@ impl Default for GateConfig {
             min_rate_fraction: 0.9,
             frozen_max_identical: 25,
             frozen_min_motion: 0.1,
+            max_clipped_fraction: 0.25,
+            absurd_command_factor: 1000.0,
+            sim_time_tolerance: 0.01,
         }
     }
 }
@@ -88,6 +108,29 @@ impl GateConfig {
             return Err(format!(
                 "frozen_min_motion must be a finite number >= 0, not {}",
                 self.frozen_min_motion
+            ));
+        }
+        if !(self.max_clipped_fraction.is_finite()
+            && (0.0..=1.0).contains(&self.max_clipped_fraction))
+        {
+            return Err(format!(
+                "max_clipped_fraction must be in [0, 1], not {}",
+                self.max_clipped_fraction
+            ));
+        }
+        if !(self.absurd_command_factor.is_finite() && self.absurd_command_factor > 0.0) {
+            return Err(format!(
+                "absurd_command_factor must be a finite number > 0, not {}",
+                self.absurd_command_factor
+            ));
+        }
+        if !(self.sim_time_tolerance.is_finite()
+            && self.sim_time_tolerance >= 0.0
+            && self.sim_time_tolerance < 1.0)
+        {
+            return Err(format!(
+                "sim_time_tolerance must be in [0, 1), not {}",
+                self.sim_time_tolerance
             ));
         }
         Ok(())
@@ -123,6 +166,24 @@ pub enum Defect {
     FrozenCamera,
     /// A camera present in some steps and absent in others.
     MissingFrames,
+    /// Commands clipped to the bounds on more than [`GateConfig::max_clipped_fraction`] of the
+    /// commanded steps.
+    CommandsClipped,
+    /// A commanded value more than [`GateConfig::absurd_command_factor`] ranges outside its
+    /// bound.
+    AbsurdCommand,
+    /// A sim-time increment that is not the control period.
+    SimTimeGap,
+    /// The same content fingerprint as an episode committed before: a copy under another id.
+    /// A finding of the dataset ([`Duplicates`]), not of one episode.
+    ContentDuplicate,
+    /// A stored tag derived from the steps (`stats`, `fingerprint`) is not what the steps
+    /// give. A finding of the stored episode ([`crate::verdicts::judge_episode`]), not of the
+    /// record.
+    TagMismatch,
+    /// The `success` tag and the `outcome` disagree: success without the outcome `success`, or
+    /// the outcome `success` without the tag.
+    SuccessContradicted,
     /// No language instruction.
     MissingInstruction,
     /// An empty operator, embodiment, task, session or worker tag.
@@ -130,6 +191,30 @@ pub enum Defect {
 }
 
 impl Defect {
+    /// Every defect, in the order of the enum.
+    pub const ALL: [Defect; 20] = [
+        Defect::LengthMismatch,
+        Defect::StateDimension,
+        Defect::ActionDimension,
+        Defect::ActionKind,
+        Defect::BadActionSpace,
+        Defect::NonFinite,
+        Defect::ActionOutOfBounds,
+        Defect::TooShort,
+        Defect::NonMonotonicTime,
+        Defect::LowControlRate,
+        Defect::FrozenCamera,
+        Defect::MissingFrames,
+        Defect::CommandsClipped,
+        Defect::AbsurdCommand,
+        Defect::SimTimeGap,
+        Defect::ContentDuplicate,
+        Defect::TagMismatch,
+        Defect::SuccessContradicted,
+        Defect::MissingInstruction,
+        Defect::MissingTag,
+    ];
+
     /// Stable snake_case name, e.g. `action_out_of_bounds`.
     pub fn code(self) -> &'static str {
         match self {
@@ -145,6 +230,12 @@ impl Defect {
             Defect::LowControlRate => "low_control_rate",
             Defect::FrozenCamera => "frozen_camera",
             Defect::MissingFrames => "missing_frames",
+            Defect::CommandsClipped => "commands_clipped",
+            Defect::AbsurdCommand => "absurd_command",
+            Defect::SimTimeGap => "sim_time_gap",
+            Defect::ContentDuplicate => "content_duplicate",
+            Defect::TagMismatch => "tag_mismatch",
+            Defect::SuccessContradicted => "success_contradicted",
             Defect::MissingInstruction => "missing_instruction",
             Defect::MissingTag => "missing_tag",
         }
@@ -155,6 +246,18 @@ impl fmt::Display for Defect {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.code())
     }
+}
+
+/// The defect codes of `code: detail` reasons (the part before the first `:`), sorted, each
+/// once.
+pub fn defect_codes(reasons: &[String]) -> Vec<&str> {
+    let mut codes: Vec<&str> = reasons
+        .iter()
+        .map(|r| r.split(':').next().unwrap_or(r).trim())
+        .collect();
+    codes.sort_unstable();
+    codes.dedup();
+    codes
 }
 
 /// One defect of an episode.
@@ -204,6 +307,51 @@ impl GateReport {
     /// The defects found, in order.
     pub fn defects(&self) -> Vec<Defect> {
         self.findings.iter().map(|f| f.defect).collect()
+    }
+
+    /// Adds a finding made outside the per-episode gate (e.g. [`Defect::ContentDuplicate`]),
+    /// in the order of the enum; it replaces an earlier finding of the same defect.
+    pub fn add(&mut self, finding: Finding) {
+        match self
+            .findings
+            .binary_search_by(|f| f.defect.cmp(&finding.defect))
+        {
+            Ok(i) => self.findings[i] = finding,
+            Err(i) => self.findings.insert(i, finding),
+        }
+    }
+}
+
+/// Finds content duplicates across a dataset: episodes fed in commit order, each later copy of
+/// a [`crate::content_fingerprint`] is a [`Defect::ContentDuplicate`].
+#[derive(Debug, Default)]
+pub struct Duplicates {
+    first: std::collections::HashMap<String, String>,
+}
+
+impl Duplicates {
+    /// Records `episode_id` with `fingerprint`; the finding if an earlier episode had it.
+    pub fn check(&mut self, episode_id: &str, fingerprint: &str) -> Option<Finding> {
+        match self.first.get(fingerprint) {
+            Some(first) if first != episode_id => Some(content_duplicate(first)),
+            Some(_) => None,
+            None => {
+                self.first
+                    .insert(fingerprint.to_owned(), episode_id.to_owned());
+                None
+            }
+        }
+    }
+}
+
+/// The finding for a copy of `first`.
+pub fn content_duplicate(first: &str) -> Finding {
+    Finding {
+        defect: Defect::ContentDuplicate,
+        detail: format!(
+            "the same content fingerprint as episode {first}: the same demonstration under \
+             another id"
+        ),
     }
 }
 
@@ -280,9 +428,18 @@ pub fn check_episode(episode: &EpisodeRecord, config: &GateConfig) -> GateReport
     }
     let space_ok = check_space(&meta.action_space, &mut tally);
     let mut executed_dim: Option<usize> = None;
+    let mut clips = Clips::default();
     for (i, step) in steps.iter().enumerate() {
         check_step_numbers(i, step, meta, &mut tally);
-        check_commanded(i, step, &meta.action_space, space_ok, &mut tally);
+        check_commanded(
+            i,
+            step,
+            &meta.action_space,
+            space_ok,
+            config,
+            &mut clips,
+            &mut tally,
+        );
         check_executed(
             i,
             step,
@@ -292,7 +449,9 @@ pub fn check_episode(episode: &EpisodeRecord, config: &GateConfig) -> GateReport
             &mut tally,
         );
     }
+    clips.report(config, &mut tally);
     check_times(steps, &mut tally);
+    check_sim_period(steps, meta, config, &mut tally, &mut skipped);
     let achieved_rate_hz = check_rate(episode, config, &mut tally, &mut skipped);
     check_cameras(steps, config, &mut tally);
     GateReport {
@@ -303,6 +462,16 @@ pub fn check_episode(episode: &EpisodeRecord, config: &GateConfig) -> GateReport
 }
 
 fn check_tags(meta: &EpisodeMeta, tally: &mut Tally) {
+    let outcome_success = matches!(meta.outcome, EpisodeOutcome::Success);
+    if meta.success != outcome_success {
+        tally.once(
+            Defect::SuccessContradicted,
+            format!(
+                "the success tag is {} but the outcome is {:?}",
+                meta.success, meta.outcome
+            ),
+        );
+    }
     if meta.instruction.trim().is_empty() {
         tally.once(
             Defect::MissingInstruction,
@@ -422,7 +591,48 @@ fn kind_name(kind: ActionKind) -> String {
     }
 }
 
-fn check_commanded(i: usize, step: &Step, space: &ActionSpace, space_ok: bool, tally: &mut Tally) {
+/// Commanded steps, and those the worker had to clip.
+#[derive(Default)]
+struct Clips {
+    commanded: u64,
+    clipped: u64,
+    first: Option<String>,
+}
+
+impl Clips {
+    fn report(&self, config: &GateConfig, tally: &mut Tally) {
+        if self.commanded == 0 {
+            return;
+        }
+        // Step counts are far below 2^53.
+        #[allow(clippy::cast_precision_loss)]
+        let share = self.clipped as f64 / self.commanded as f64;
+        if share > config.max_clipped_fraction {
+            tally.once(
+                Defect::CommandsClipped,
+                format!(
+                    "{} of {} commanded steps ({:.1} %) were outside the action-space bounds and \
+                     clipped, more than {:.1} %; first: {}",
+                    self.clipped,
+                    self.commanded,
+                    share * 100.0,
+                    config.max_clipped_fraction * 100.0,
+                    self.first.as_deref().unwrap_or("-")
+                ),
+            );
+        }
+    }
+}
+
+fn check_commanded(
+    i: usize,
+    step: &Step,
+    space: &ActionSpace,
+    space_ok: bool,
+    config: &GateConfig,
+    clips: &mut Clips,
+    tally: &mut Tally,
+) {
     let Some(action) = &step.action_commanded else {
         return;
     };
@@ -461,9 +671,39 @@ fn check_commanded(i: usize, step: &Step, space: &ActionSpace, space_ok: bool, t
                 space.low.len()
             )
         });
+        return;
     }
-    // A finite command outside the bounds is not a defect: the worker clips it to the bounds
-    // and records both (the executed action is checked against the bounds below).
+    // A finite command outside the bounds is clipped by the worker, which records both (the
+    // executed action is checked against the bounds below). Often, or absurdly far, it is a
+    // defect.
+    clips.commanded += 1;
+    let mut clipped = None;
+    for (d, ((&v, &low), &high)) in values.iter().zip(&space.low).zip(&space.high).enumerate() {
+        if !v.is_finite() || (low..=high).contains(&v) {
+            continue;
+        }
+        clipped.get_or_insert((d, v, low, high));
+        let excess = if v < low { low - v } else { v - high };
+        let range = high - low;
+        let scale = if range > 0.0 { range } else { 1.0 };
+        // An infinite bound never has a value outside it; a finite one has a finite excess.
+        if range.is_finite() && excess > config.absurd_command_factor * scale {
+            tally.add(Defect::AbsurdCommand, || {
+                format!(
+                    "steps[{i}].action_commanded[{d}] = {v:e} lies {:.3e} ranges outside \
+                     [{low}, {high}] (at most {} allowed)",
+                    excess / scale,
+                    config.absurd_command_factor
+                )
+            });
+        }
+    }
+    if let Some((d, v, low, high)) = clipped {
+        clips.clipped += 1;
+        clips.first.get_or_insert_with(|| {
+            format!("steps[{i}].action_commanded[{d}] = {v} outside [{low}, {high}]")
+        });
+    }
 }
 
 /// Whether the executed action is in the space's own coordinates (one value per dimension).
@@ -560,6 +800,43 @@ fn check_times(steps: &[Step], tally: &mut Tally) {
                 });
             }
             *last = Some(value);
+        }
+    }
+}
+
+/// Every step advances sim time by one control period.
+fn check_sim_period(
+    steps: &[Step],
+    meta: &EpisodeMeta,
+    config: &GateConfig,
+    tally: &mut Tally,
+    skipped: &mut Vec<String>,
+) {
+    let rate = meta.control_rate_hz;
+    if !(rate.is_finite() && rate > 0.0) {
+        skipped.push(format!(
+            "sim-time period: the nominal rate {rate} Hz is not a positive number"
+        ));
+        return;
+    }
+    let period = 1.0 / rate;
+    let tolerance = config.sim_time_tolerance * period;
+    for (i, pair) in steps.windows(2).enumerate() {
+        let (a, b) = (pair[0].times.sim_time_s, pair[1].times.sim_time_s);
+        // Non-finite and non-increasing times are other checks' findings.
+        if !(a.is_finite() && b.is_finite()) || b <= a {
+            continue;
+        }
+        let dt = b - a;
+        if (dt - period).abs() > tolerance {
+            tally.add(Defect::SimTimeGap, || {
+                format!(
+                    "steps[{}].times.sim_time_s advances {dt:.6} s from steps[{i}], {:.2} \
+                     periods of {period:.6} s (1 / {rate} Hz)",
+                    i + 1,
+                    dt / period
+                )
+            });
         }
     }
 }
@@ -715,6 +992,42 @@ mod tests {
             ..GateConfig::default()
         };
         assert!(bad.check().unwrap_err().contains("min_rate_fraction"));
+    }
+
+    #[test]
+    fn later_copies_are_content_duplicates_of_the_first() {
+        let mut d = Duplicates::default();
+        assert!(d.check("a", "f1").is_none());
+        assert!(d.check("b", "f2").is_none());
+        let finding = d.check("c", "f1").unwrap();
+        assert_eq!(finding.defect, Defect::ContentDuplicate);
+        assert!(
+            finding.reason().contains("episode a"),
+            "{}",
+            finding.reason()
+        );
+        // The first copy seen again (a re-read) is not its own duplicate.
+        assert!(d.check("a", "f1").is_none());
+        let mut report = GateReport {
+            findings: vec![Finding {
+                defect: Defect::NonFinite,
+                detail: "x".into(),
+            }],
+            ..GateReport::default()
+        };
+        report.add(finding);
+        report.add(Finding {
+            defect: Defect::LengthMismatch,
+            detail: "y".into(),
+        });
+        assert_eq!(
+            report.defects(),
+            [
+                Defect::LengthMismatch,
+                Defect::NonFinite,
+                Defect::ContentDuplicate
+            ]
+        );
     }
 
     #[test]

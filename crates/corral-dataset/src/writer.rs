@@ -12,7 +12,7 @@ use foxglove::messages::{CompressedImage, PoseInFrame, Quaternion, Vector3};
 use mcap::records::{MessageHeader, Metadata};
 use mcap::{Compression, WriteOptions};
 
-use crate::hash::content_hash;
+use crate::hash::{content_fingerprint, content_hash};
 use crate::layout::{
     DATASET_METADATA_NAME, EE_POSE_FRAME, EE_POSE_TOPIC, FORMAT_NAME, FORMAT_VERSION, IMAGE_FORMAT,
     STEP_JSON_SCHEMA, STEP_SCHEMA_NAME, STEP_TOPIC, StepMessage, VALIDATION_PASSED,
@@ -132,6 +132,10 @@ pub struct CommitTags {
     /// How a derived episode was made (the `derivation` tag, JSON of
     /// [`crate::provenance::DerivationRecord`]); `None` for no tag.
     pub derivation: Option<String>,
+    /// Version of the gate that made `validation` (the `validation_gate` tag,
+    /// [`crate::verdicts::GATE_VERSION`] for a verdict of this build's gate); `None` for no tag
+    /// (a verdict not made by a gate, or by one older than the tag).
+    pub gate_version: Option<u32>,
 }
 
 /// Returned by [`DatasetWriter::finish`].
@@ -161,6 +165,8 @@ pub struct DatasetWriter {
     manifest: Manifest,
     /// Every committed episode: id → (content hash, index of its shard in the manifest).
     known: HashMap<String, (String, usize)>,
+    /// Content fingerprint → id of the first committed episode with it.
+    fingerprints: HashMap<String, String>,
     open: Option<OpenShard>,
     next_shard_index: u32,
     /// The last manifest write failed; the next commit (or re-commit) retries it.
@@ -248,6 +254,7 @@ impl DatasetWriter {
             options,
             manifest,
             known: HashMap::new(),
+            fingerprints: HashMap::new(),
             open: None,
             next_shard_index: 0,
             manifest_dirty: false,
@@ -301,6 +308,11 @@ impl DatasetWriter {
                 max_index = max_index.max(Some(index));
             }
             for e in &entry.episodes {
+                if let Some(fingerprint) = &e.fingerprint {
+                    self.fingerprints
+                        .entry(fingerprint.clone())
+                        .or_insert_with(|| e.episode_id.clone());
+                }
                 match self.known.get(&e.episode_id) {
                     Some((hash, _)) if *hash != e.content_hash => {
                         return Err(DatasetError::corrupt(
@@ -337,6 +349,13 @@ impl DatasetWriter {
     /// Whether `episode_id` is committed.
     pub fn contains(&self, episode_id: &str) -> bool {
         self.known.contains_key(episode_id)
+    }
+
+    /// The committed episode with the same [`crate::content_fingerprint`], if any: the same
+    /// demonstration under another id. Episodes written before fingerprints existed are not
+    /// known here.
+    pub fn content_duplicate_of(&self, fingerprint: &str) -> Option<&str> {
+        self.fingerprints.get(fingerprint).map(String::as_str)
     }
 
     /// The dataset directory.
@@ -388,7 +407,9 @@ impl DatasetWriter {
             .embodiments
             .as_ref()
             .and_then(|resolve| resolve(&episode.meta.embodiment));
-        let extra = extra_tags(episode, tags);
+        let fingerprint = content_fingerprint(episode);
+        let mut extra = extra_tags(episode, tags);
+        extra.insert(FINGERPRINT_TAG.to_owned(), fingerprint.clone());
 
         if self
             .open
@@ -420,9 +441,13 @@ impl DatasetWriter {
                 episode_id: id.to_owned(),
                 content_hash: hash.clone(),
                 length: episode.steps.len() as u64,
+                fingerprint: Some(fingerprint.clone()),
             });
         }
         self.known.insert(id.to_owned(), (hash, entry_index));
+        self.fingerprints
+            .entry(fingerprint)
+            .or_insert_with(|| id.to_owned());
         self.episodes_written += 1;
         self.store_manifest()?;
         Ok(CommitOutcome::Written)
@@ -606,10 +631,14 @@ fn entry_from_scan(file: String, scanned: &shard::ScannedShard) -> ShardEntry {
                 episode_id: e.tags.meta.episode_id.clone(),
                 content_hash: e.tags.content_hash.clone(),
                 length: u64::from(e.tags.meta.length),
+                fingerprint: e.raw_tags.get(FINGERPRINT_TAG).cloned(),
             })
             .collect(),
     }
 }
+
+/// The metadata tag holding [`crate::content_fingerprint`] (not covered by the content hash).
+pub const FINGERPRINT_TAG: &str = "fingerprint";
 
 /// The tags [`CommitTags`] adds to (or replaces in) the metadata record.
 fn extra_tags(episode: &EpisodeRecord, tags: &CommitTags) -> BTreeMap<String, String> {
@@ -635,6 +664,12 @@ fn extra_tags(episode: &EpisodeRecord, tags: &CommitTags) -> BTreeMap<String, St
         extra.insert(
             crate::provenance::DERIVATION_TAG.to_owned(),
             derivation.clone(),
+        );
+    }
+    if let Some(version) = tags.gate_version {
+        extra.insert(
+            crate::verdicts::GATE_VERSION_TAG.to_owned(),
+            version.to_string(),
         );
     }
     let stats = match &tags.stats {

@@ -516,12 +516,24 @@ pub fn render_html(report: &AuditReport) -> Result<String, DatasetError> {
 
     out.push_str("<h2>Validation</h2>\n");
     if report.validation.available {
+        let v = &report.validation;
         let _ = writeln!(
             out,
-            "<p>{} passed, {} quarantined.</p>",
-            report.validation.passed,
-            report.validation.quarantined.len()
+            "<p>Current gate v{}: {} pass, {} fail.</p>",
+            v.gate_version,
+            v.passed,
+            v.quarantined.len()
         );
+        if !v.judged_differently.is_empty() {
+            let _ = writeln!(
+                out,
+                "<p class=\"note\">Stored at commit: {} passed, {} quarantined. Judged \
+                 differently now: {}.</p>",
+                v.stored_passed,
+                v.stored_quarantined,
+                esc(&v.judged_differently.join(", "))
+            );
+        }
         let rows: Vec<Vec<String>> = report
             .validation
             .reasons

@@ -392,15 +392,49 @@ fn quarantine_reasons_are_counted_from_the_validation_tags() {
     let report = audit_dir(&path, &AuditOptions::default(), None, |_, _| {}).unwrap();
     let v = &report.validation;
     assert!(v.available);
+    // The stored tags are counted as stored …
+    assert_eq!((v.stored_passed, v.stored_quarantined), (1, 2));
+    // … but the audit reports what the gate says now: the 6-step episodes are not too short,
+    // so the stored verdicts of v1 and v2 are shown as judged differently.
+    assert_eq!(v.passed, 3);
+    assert!(v.quarantined.is_empty());
+    assert_eq!(v.judged_differently, vec!["v1-e000", "v2-e000"]);
+    let text = report.to_string();
+    assert!(text.contains("current gate v2): 3 pass, 0 fail"), "{text}");
+    assert!(
+        text.contains(
+            "stored at commit: 1 passed, 2 quarantined; judged differently now: v1-e000, v2-e000"
+        ),
+        "{text}"
+    );
+}
+
+#[test]
+fn the_audit_fails_what_the_current_gate_fails_whatever_was_stored() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("q");
+    let mut writer = DatasetWriter::create_or_open(&path, WriterOptions::default()).unwrap();
+    writer
+        .commit(&episode("w0-e000", "ann", "swing", 8, true, gentle))
+        .unwrap();
+    // Stored as passed, yet commanded 1e300 N·m once: an absurd command today's gate catches.
+    let mut absurd = episode("w1-e000", "bob", "swing", 8, true, gentle);
+    absurd.steps[3].action_commanded = Some(ActionPayload::JointEfforts(vec![1e300]));
+    absurd.steps[3].action_executed = vec![2.0];
+    writer.commit(&absurd).unwrap();
+    writer.finish().unwrap();
+    let report = audit_dir(&path, &AuditOptions::default(), None, |_, _| {}).unwrap();
+    let v = &report.validation;
+    assert_eq!((v.stored_passed, v.stored_quarantined), (2, 0));
     assert_eq!(v.passed, 1);
-    let ids: Vec<&str> = v
-        .quarantined
-        .iter()
-        .map(|q| q.episode_id.as_str())
-        .collect();
-    assert_eq!(ids, vec!["v1-e000", "v2-e000"]);
-    assert_eq!(v.reasons.values().sum::<u64>(), 3);
-    assert!(report.to_string().contains("1 passed, 2 quarantined"));
+    assert_eq!(v.quarantined.len(), 1);
+    assert_eq!(v.quarantined[0].episode_id, "w1-e000");
+    assert!(
+        v.quarantined[0].reasons[0].starts_with("absurd_command:"),
+        "{:?}",
+        v.quarantined[0].reasons
+    );
+    assert_eq!(v.judged_differently, vec!["w1-e000"]);
 }
 
 #[test]

@@ -52,6 +52,24 @@ impl<'a> Spec<'a> {
     }
 }
 
+/// The seed an episode id gets, as the coordinator deals them: the session's seed base plus
+/// the episode's index (the digits after the last `-e`), so that every fixture episode is its
+/// own demonstration (a distinct content fingerprint) and the episodes of one session follow
+/// their grant. Above 2^53, so that readers must keep u64 exact.
+pub fn seed_of(id: &str) -> u64 {
+    let (session, index) = match id.rsplit_once("-e") {
+        Some((s, i)) if !i.is_empty() && i.bytes().all(|b| b.is_ascii_digit()) => {
+            (s, i.parse::<u64>().unwrap_or(0))
+        }
+        _ => (id, 0),
+    };
+    // FNV-1a: stable across platforms and builds.
+    let hash = session.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    });
+    (u64::MAX / 2) + (hash % (1 << 40)) * 1024 + index
+}
+
 /// A small real PNG, 8-bit RGB.
 pub fn png_rgb8(width: u32, height: u32, seed: u8) -> Vec<u8> {
     let data: Vec<u8> = (0..width * height * 3)
@@ -216,7 +234,7 @@ pub fn episode(spec: &Spec<'_>) -> EpisodeRecord {
             instruction:
                 "Pick up the red cube and place it in the bin — gently, \"quoted\" & ünïcode".into(),
             control_rate_hz: 50.0,
-            seed: u64::MAX - 1,
+            seed: seed_of(spec.id),
             success: spec.success,
             outcome: if spec.success {
                 EpisodeOutcome::Success

@@ -69,7 +69,8 @@ pub fn clean(id: &str, steps: u32) -> EpisodeRecord {
             embodiment: "pendulum".into(),
             instruction: "swing the pendulum up and balance it upright".into(),
             control_rate_hz: 50.0,
-            seed: 7,
+            // Episodes with other ids are other demonstrations (distinct fingerprints).
+            seed: fixtures::seed_of(id),
             success: false,
             outcome: EpisodeOutcome::Truncated,
             length,
@@ -196,6 +197,95 @@ fn commanded_action_outside_bounds_is_clipped_not_a_defect() {
 }
 
 #[test]
+fn commands_clipped_on_too_many_steps() {
+    // A client that scales its stick wrongly: every other command beyond the ±2 bound.
+    let mut e = clean("s1-e000", 30);
+    for s in e.steps.iter_mut().skip(1).step_by(2) {
+        s.action_commanded = Some(ActionPayload::JointEfforts(vec![2.4]));
+        s.action_executed = vec![2.0];
+    }
+    flags_exactly(&e, Defect::CommandsClipped);
+    let report = check_episode(&e, &GateConfig::default());
+    let reason = &report.reasons()[0];
+    assert!(reason.contains("15 of 29 commanded steps"), "{reason}");
+    // The share is a threshold of the config.
+    let lenient = GateConfig {
+        max_clipped_fraction: 0.6,
+        ..GateConfig::default()
+    };
+    assert!(check_episode(&e, &lenient).passed());
+}
+
+#[test]
+fn an_absurd_command_is_a_defect_even_once() {
+    // −1e300 N·m passes as "clipped to −2" but no operator ever sent it.
+    let mut e = clean("s1-e000", 30);
+    e.steps[10].action_commanded = Some(ActionPayload::JointEfforts(vec![-1e300]));
+    e.steps[10].action_executed = vec![-2.0];
+    flags_exactly(&e, Defect::AbsurdCommand);
+    let reason = &check_episode(&e, &GateConfig::default()).reasons()[0];
+    assert!(reason.contains("steps[10].action_commanded[0]"), "{reason}");
+    // 1000 ranges is the default line: 4 × 999 beyond the bound is still a (clipped) command.
+    e.steps[10].action_commanded = Some(ActionPayload::JointEfforts(vec![-2.0 - 4.0 * 999.0]));
+    assert!(check_episode(&e, &GateConfig::default()).passed());
+}
+
+#[test]
+fn end_effector_commands_are_judged_against_their_bounds() {
+    let mut e = clean("s1-e000", 30);
+    e.meta.action_space = ActionSpace {
+        kind: ActionKind::EndEffectorDelta,
+        low: vec![-0.01, -0.01, -0.01, -0.05, -0.05, -0.05, 0.0],
+        high: vec![0.01, 0.01, 0.01, 0.05, 0.05, 0.05, 1.0],
+        names: ["dx", "dy", "dz", "droll", "dpitch", "dyaw", "gripper"]
+            .map(String::from)
+            .to_vec(),
+    };
+    let command = |dx: f64| ActionPayload::EndEffectorDelta {
+        translation: [dx, 0.0, 0.0],
+        rotation: [0.0; 3],
+        gripper: Some(1.0),
+    };
+    for s in &mut e.steps {
+        // Joint targets after inverse kinematics: one value per actuator.
+        s.action_executed = vec![0.1, 0.2];
+    }
+    for s in e.steps.iter_mut().skip(1) {
+        s.action_commanded = Some(command(0.005));
+    }
+    assert!(check_episode(&e, &GateConfig::default()).passed());
+    // dx = 0.12 m against a 0.01 m bound on every step.
+    for s in e.steps.iter_mut().skip(1) {
+        s.action_commanded = Some(command(0.12));
+    }
+    flags_exactly(&e, Defect::CommandsClipped);
+}
+
+#[test]
+fn sim_time_skipping_ticks_in_lockstep_too() {
+    for lockstep in [false, true] {
+        let mut e = clean("s1-e000", 30);
+        e.meta.lockstep = lockstep;
+        // Three periods between steps 14 and 15, then the period again.
+        for s in &mut e.steps[15..] {
+            s.times.sim_time_s += 0.04;
+        }
+        flags_exactly(&e, Defect::SimTimeGap);
+        let reason = &check_episode(&e, &GateConfig::default()).reasons()[0];
+        assert!(
+            reason.contains("steps[15]") && reason.contains("3.00 periods"),
+            "{reason}"
+        );
+    }
+    // Rounding of an accumulated clock is not a gap.
+    let mut e = clean("s1-e000", 30);
+    for (i, s) in e.steps.iter_mut().enumerate() {
+        s.times.sim_time_s = (0..=i).map(|_| 0.02).sum::<f64>();
+    }
+    assert!(check_episode(&e, &GateConfig::default()).passed());
+}
+
+#[test]
 fn discrete_choice_not_below_n() {
     let mut e = clean("s1-e000", 30);
     e.meta.action_space = ActionSpace {
@@ -227,9 +317,21 @@ fn too_short() {
 
 #[test]
 fn sim_time_standing_still() {
+    // At the last step, so that no later step is a period away from the stalled clock (which
+    // would be a sim-time gap as well).
+    let mut e = clean("s1-e000", 30);
+    e.steps[29].times.sim_time_s = e.steps[28].times.sim_time_s;
+    flags_exactly(&e, Defect::NonMonotonicTime);
+    // In the middle, the stall is also two periods to the next step.
     let mut e = clean("s1-e000", 30);
     e.steps[12].times.sim_time_s = e.steps[11].times.sim_time_s;
-    flags_exactly(&e, Defect::NonMonotonicTime);
+    let report = check_episode(&e, &GateConfig::default());
+    assert_eq!(
+        report.defects(),
+        [Defect::NonMonotonicTime, Defect::SimTimeGap],
+        "{:#?}",
+        report.findings
+    );
 }
 
 #[test]
@@ -306,6 +408,21 @@ fn missing_frames() {
     let mut e = clean("s1-e000", 30);
     e.steps[8].images.clear();
     flags_exactly(&e, Defect::MissingFrames);
+}
+
+#[test]
+fn a_success_tag_the_outcome_contradicts() {
+    // Relabelled a success while the outcome (and every step) says the task was not done.
+    let mut e = clean("s1-e000", 30);
+    e.meta.success = true;
+    flags_exactly(&e, Defect::SuccessContradicted);
+    // The reverse.
+    let mut e = clean("s1-e000", 30);
+    e.meta.outcome = EpisodeOutcome::Success;
+    flags_exactly(&e, Defect::SuccessContradicted);
+    // Both agreeing is fine.
+    e.meta.success = true;
+    assert!(check_episode(&e, &GateConfig::default()).passed());
 }
 
 #[test]
@@ -421,4 +538,26 @@ fn episodes_recorded_from_the_simulator_pass() {
         let report = check_episode(&e, &GateConfig::default());
         assert!(report.passed(), "{task}: {:#?}", report.findings);
     }
+}
+
+/// `docs/dataset-format.md` §4.1 is the contract: its table lists exactly the gate's codes.
+#[test]
+fn the_documented_defect_table_is_the_gates() {
+    let doc = include_str!("../../../../docs/dataset-format.md");
+    let section = doc
+        .split("### 4.1 Validation and quarantine")
+        .nth(1)
+        .and_then(|rest| rest.split("\n### ").next())
+        .expect("dataset-format.md has §4.1");
+    let documented: Vec<&str> = section
+        .lines()
+        .filter_map(|line| line.strip_prefix("| `"))
+        .filter_map(|rest| rest.split('`').next())
+        .collect();
+    let codes: Vec<&str> = Defect::ALL.iter().map(|d| d.code()).collect();
+    let mut sorted_doc = documented.clone();
+    sorted_doc.sort_unstable();
+    let mut sorted_codes = codes.clone();
+    sorted_codes.sort_unstable();
+    assert_eq!(sorted_doc, sorted_codes, "§4.1 lists {documented:?}");
 }

@@ -183,7 +183,11 @@ impl Signer {
         let mut e = fixtures::full_episode(&format!("{session}-e{index:03}"), 6);
         e.meta.operator_id = operator.into();
         e.meta.session_id = session.into();
-        e.meta.seed += u64::from(index);
+        // The fixture's seed is already the session's seed base plus the index.
+        assert_eq!(
+            e.meta.seed,
+            fixtures::seed_of(&format!("{session}-e000")) + u64::from(index)
+        );
         e
     }
 

@@ -138,6 +138,52 @@ fn merge_two_robots_with_overlapping_ids() {
 }
 
 #[test]
+fn merge_drops_the_same_demonstration_under_another_id_and_says_so() {
+    let tmp = tempfile::tempdir().unwrap();
+    let a: Vec<_> = (0..3)
+        .map(|i| pendulum(&format!("s1-e{i:03}"), f64::from(i)))
+        .collect();
+    let a_dir = crate::write_dataset(tmp.path(), "a", small(), &a);
+    // Site B re-labelled A's second episode: a new id, another operator, other wall times.
+    let mut copy = a[1].clone();
+    copy.meta.episode_id = "s9-e000".into();
+    copy.meta.operator_id = "mallory".into();
+    copy.meta.session_id = "s9".into();
+    for s in &mut copy.steps {
+        s.episode_id = "s9-e000".into();
+        s.times.worker_wall_ns += 1_000_000_000;
+    }
+    assert_ne!(content_hash(&copy), content_hash(&a[1]));
+    assert_eq!(
+        corral_dataset::content_fingerprint(&copy),
+        corral_dataset::content_fingerprint(&a[1])
+    );
+    let b = vec![copy, pendulum("s9-e001", 7.0)];
+    let b_dir = crate::write_dataset(tmp.path(), "b", small(), &b);
+    let out = tmp.path().join("merged");
+    let summary = merge(&[a_dir, b_dir.clone()], &out, small(), &mut no_progress()).unwrap();
+    assert_eq!(summary.episodes, 4);
+    assert_eq!(summary.duplicates, 0);
+    assert_eq!(summary.content_duplicates.len(), 1);
+    let d = &summary.content_duplicates[0];
+    assert_eq!(
+        (d.episode_id.as_str(), d.same_as.as_str(), &d.dataset),
+        ("s9-e000", "s1-e001", &b_dir)
+    );
+    let reader = DatasetReader::open(&out).unwrap();
+    assert!(reader.entry("s9-e000").is_none());
+    assert!(reader.entry("s9-e001").is_some());
+    // The writer knows every fingerprint of the merged dataset, from its manifest.
+    let writer = DatasetWriter::create_or_open(&out, small()).unwrap();
+    let fingerprint = corral_dataset::content_fingerprint(&b[0]);
+    assert_eq!(writer.content_duplicate_of(&fingerprint), Some("s1-e001"));
+    assert_eq!(
+        reader.raw_tags("s1-e001").unwrap()[corral_dataset::FINGERPRINT_TAG],
+        fingerprint
+    );
+}
+
+#[test]
 fn stats_group_and_match_a_direct_computation() {
     let tmp = tempfile::tempdir().unwrap();
     let mut episodes: Vec<_> = (0..3)
