@@ -296,11 +296,7 @@ pub fn archive_episode(
     {
         report.add(content_duplicate(first));
     }
-    let validation = if report.passed() {
-        Validation::Passed
-    } else {
-        Validation::Quarantined(report.reasons())
-    };
+    let validation = corral_dataset::verdicts::validation_of(&report);
     let receipt = match key.sign_receipt(CommitReceipt::of(
         &record.meta,
         hash_bytes,
@@ -324,6 +320,7 @@ pub fn archive_episode(
         validation: validation.clone(),
         provenance: Some(provenance.to_tag()),
         gate_version: Some(corral_dataset::verdicts::GATE_VERSION),
+        fingerprint: Some(fingerprint),
         ..CommitTags::default()
     };
     match writer.commit_with(record, &tags) {

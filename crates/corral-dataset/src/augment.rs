@@ -819,6 +819,7 @@ pub fn augment_dataset_with(
                     provenance: None,
                     derivation,
                     gate_version: Some(crate::verdicts::GATE_VERSION),
+                    fingerprint: None,
                 };
                 if writer.commit_with(&copy, &tags)? == CommitOutcome::Written {
                     summary.quarantined += u64::from(validation.is_quarantined());

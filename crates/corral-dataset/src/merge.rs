@@ -148,6 +148,8 @@ pub(crate) fn copy_episode(
         gate_version: raw
             .and_then(|t| t.get(GATE_VERSION_TAG))
             .and_then(|v| v.parse().ok()),
+        // Ids are not part of it: a renamed copy keeps it.
+        fingerprint: raw.and_then(|t| t.get(FINGERPRINT_TAG)).cloned(),
     };
     if let Some((to, source)) = rename {
         record.meta.episode_id = to.to_owned();

@@ -160,6 +160,8 @@ pub fn recover(
                                 .raw_tags
                                 .get(crate::verdicts::GATE_VERSION_TAG)
                                 .and_then(|v| v.parse().ok()),
+                            // Recomputed: the salvaged tag is not trusted.
+                            fingerprint: None,
                         };
                         w.commit_with(&record, &tags)?;
                     }

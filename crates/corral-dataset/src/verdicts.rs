@@ -108,11 +108,6 @@ impl DatasetVerdicts {
     pub fn disagreeing(&self) -> impl Iterator<Item = &EpisodeVerdict> {
         self.episodes.iter().filter(|e| e.disagrees())
     }
-
-    /// The verdict of `episode_id`.
-    pub fn get(&self, episode_id: &str) -> Option<&EpisodeVerdict> {
-        self.episodes.iter().find(|e| e.episode_id == episode_id)
-    }
 }
 
 fn count(reasons: impl Iterator<Item = Vec<String>>) -> VerdictCounts {

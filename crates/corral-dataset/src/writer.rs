@@ -126,6 +126,9 @@ pub struct CommitTags {
     pub source: Option<String>,
     /// Precomputed statistics of the episode's steps (the `stats` tag); `None` computes them.
     pub stats: Option<EpisodeStats>,
+    /// Precomputed [`crate::content_fingerprint`] of the episode (the `fingerprint` tag);
+    /// `None` computes it.
+    pub fingerprint: Option<String>,
     /// Where a collected episode came from (the `provenance` tag, JSON of
     /// [`crate::provenance::Provenance`]); `None` for no tag.
     pub provenance: Option<String>,
@@ -407,7 +410,10 @@ impl DatasetWriter {
             .embodiments
             .as_ref()
             .and_then(|resolve| resolve(&episode.meta.embodiment));
-        let fingerprint = content_fingerprint(episode);
+        let fingerprint = tags
+            .fingerprint
+            .clone()
+            .unwrap_or_else(|| content_fingerprint(episode));
         let mut extra = extra_tags(episode, tags);
         extra.insert(FINGERPRINT_TAG.to_owned(), fingerprint.clone());
 
