@@ -58,8 +58,11 @@ Ground truth (`--truth`, default OUT/truth.json):
 
 Score: reads the JSON of `corral dataset validate --json OUT` (and of `corral dataset audit
 --json OUT`), prints per class how many defects were injected, flagged and missed, and the
-findings on untouched episodes (false positives). Exits 0 only when every injected defect is
-flagged (or at least `--min-recall` of them) and no untouched episode has a finding.
+findings on untouched episodes (false positives). A jerky operator counts as caught when the
+audit's `operator_flags` list (docs/audit.md) holds a flag on that operator with metric `jerk`;
+any other operator flag, and any operator flag in `--clean-audit` (the audit of the untouched
+source), is a false alarm. Exits 0 only when every injected defect is flagged (or at least
+`--min-recall` of them), no untouched episode has a finding and there is no false alarm.
 
 Classes (`--list-classes` prints them; `--classes all` enables every one, the default is every
 episode-level class, i.e. all but `jerky_operator`):
@@ -1298,8 +1301,48 @@ def jerkier(series, rng, lo=None, hi=None, factor=3.0):
     return out, [b - a for a, b in zip(series, out)]
 
 
-def make_jerky(ep, rng):
-    """3x the jerk of the commanded actions (per bounded dimension, within bounds), of the executed
+def command_jerk(ep):
+    """The episode's commanded jerk: mean over its bounded command dimensions of the mean
+    |second difference| divided by the dimension's range (0 when it has none)."""
+    cs = commanded_steps(ep)
+    space = ep.space()
+    dims = command_dims(ep) if space["kind"] != "discrete" else []
+    vals = [jerk([get_command(ep.steps[i].step["action_commanded"], space, d) for i in cs]) / (hi - lo)
+            for d, lo, hi in dims]
+    return sum(vals) / len(vals) if vals else 0.0
+
+
+def median(xs):
+    xs = sorted(xs)
+    n = len(xs)
+    return 0.0 if n == 0 else (xs[n // 2] if n % 2 else (xs[n // 2 - 1] + xs[n // 2]) / 2)
+
+
+def jerky_factors(by_id, candidates, jerky_op, jerky_eps, factor=3.0):
+    """Per jerky episode, how much jerkier it must become so that the jerky operator's median
+    commanded jerk in its task x embodiment is `factor` times the median of the other operators'
+    medians there (the issue's "3x jerkier than the others"), and at least `factor` times its own."""
+    def group(i):
+        return (by_id[i].tags["task_id"], by_id[i].tags["embodiment"])
+    out = {}
+    for g in sorted({group(i) for i in jerky_eps}):
+        mine = [command_jerk(by_id[i]) for i in jerky_eps if group(i) == g]
+        per_op = {}
+        for i in candidates:
+            op = by_id[i].tags["operator_id"]
+            if group(i) == g and op and op != jerky_op:
+                per_op.setdefault(op, []).append(command_jerk(by_id[i]))
+        others = median([median(v) for v in per_op.values()])
+        own = median(mine)
+        f = factor * max(1.0, others / own) if own > 0 else factor
+        for i in jerky_eps:
+            if group(i) == g:
+                out[i] = f
+    return out
+
+
+def make_jerky(ep, rng, factor=3.0):
+    """`factor`x the jerk of the commanded actions (per bounded dimension, within bounds), of the executed
     actions (per actuator; within bounds where the action space bounds them) and of the joint
     positions, with joint velocities moved by the derivative of the position noise."""
     space = ep.space()
@@ -1316,7 +1359,7 @@ def make_jerky(ep, rng):
         rng.shuffle(order)
         flipped = 0
         for k in order:
-            if base == 0.0 or jerk([float(c) for c in choices]) >= 3 * base:
+            if base == 0.0 or jerk([float(c) for c in choices]) >= factor * base:
                 break
             new = (choices[k] + 1) % int(space["n"])
             if new in executed_for:
@@ -1331,7 +1374,7 @@ def make_jerky(ep, rng):
     else:
         for d, lo, hi in command_dims(ep):
             series = [get_command(ep.steps[i].step["action_commanded"], space, d) for i in cs]
-            new, noise = jerkier(series, rng, lo, hi)
+            new, noise = jerkier(series, rng, lo, hi, factor)
             for i, v in zip(cs, new):
                 set_command(ep.steps[i].step["action_commanded"], space, d, v)
             if kind in ("joint_positions", "joint_efforts", "gripper"):
@@ -1341,17 +1384,26 @@ def make_jerky(ep, rng):
                         ex[d] = min(max(num(ex[d]) + n, lo), hi)
             report.append(f"commanded dim {d}: jerk {jerk(series):.3g} -> {jerk(new):.3g}")
         if kind == "end_effector_delta":
+            # Executed: one joint target per joint within its URDF limit, then the gripper
+            # command in [0, 1] (§3.1, §4.1): the jerkier targets stay inside both.
             width = min((len(r.step["action_executed"]) for r in ep.steps), default=0)
+            names, limits = ep.joint_names(), joint_limits(ep)
             for j in range(width):
                 series = [num(r.step["action_executed"][j]) for r in ep.steps]
-                new, _ = jerkier(series, rng)
+                if j < len(names) and names[j] in limits:
+                    lo_j, hi_j = limits[names[j]]
+                elif j == len(names):
+                    lo_j, hi_j = 0.0, 1.0
+                else:
+                    lo_j, hi_j = None, None
+                new, _ = jerkier(series, rng, lo_j, hi_j, factor)
                 for r, v in zip(ep.steps, new):
                     r.step["action_executed"][j] = v
     rate = float(ep.tags["control_rate_hz"])
     width = min((len(r.step["state"]["joint_positions"]) for r in ep.steps), default=0)
     for j in range(width):
         series = [num(r.step["state"]["joint_positions"][j]) for r in ep.steps]
-        new, noise = jerkier(series, rng)
+        new, noise = jerkier(series, rng, factor=factor)
         for t, r in enumerate(ep.steps):
             r.step["state"]["joint_positions"][j] = new[t]
             if math.isfinite(rate) and t > 0 and j < len(r.step["state"]["joint_velocities"]):
@@ -1388,6 +1440,30 @@ CLASSES = OrderedDict([
     ("jerky_operator", (None, None, "operator", "one operator's episodes 3x jerkier, within bounds (audit)")),
 ])
 DEFAULT_CLASSES = [c for c in CLASSES if c != "jerky_operator"]
+
+# The defect code (dataset-format.md §4.1) each episode-level class must be reported with.
+EXPECTED_CODE = {
+    "commanded_out_of_bounds": "commands_clipped",
+    "absurd_command": "absurd_command",
+    "executed_out_of_bounds_ee": "action_out_of_bounds",
+    "sim_time_gap": "sim_time_gap",
+    "success_flag_contradicted": "success_contradicted",
+    "success_never_reached": "success_contradicted",
+    "content_duplicate": "content_duplicate",
+    "non_finite_state": "non_finite",
+    "action_dimension": "action_dimension",
+    "state_dimension": "state_dimension",
+    "length_mismatch": "length_mismatch",
+    "too_short": "too_short",
+    "non_monotonic_time": "non_monotonic_time",
+    "frozen_camera": "frozen_camera",
+    "missing_frames": "missing_frames",
+    "missing_instruction": "missing_instruction",
+    "missing_operator": "missing_tag",
+    "executed_out_of_bounds_joint": "action_out_of_bounds",
+    "low_control_rate": "low_control_rate",
+}
+assert set(EXPECTED_CODE) == set(DEFAULT_CLASSES), sorted(set(EXPECTED_CODE) ^ set(DEFAULT_CLASSES))
 __doc__ += "".join(f"    {name:30} [{g}] {d}\n" for name, (_a, _i, g, d) in CLASSES.items())
 
 
@@ -1489,17 +1565,20 @@ def generate(args):
     # 3. inject
     truth_eps = {i: None for i in ids}
     truth_ops = {}
+    factors = jerky_factors(by_id, candidates + jerky_eps, jerky_op, jerky_eps)
     for i in jerky_eps:
         ep = by_id[i]
-        detail = make_jerky(ep, random.Random(f"corral-corrupt/{args.seed}/jerky/{i}"))
+        detail = make_jerky(ep, random.Random(f"corral-corrupt/{args.seed}/jerky/{i}"), factors[i])
+        detail = f"{factors[i]:.2f}x its own jerk: {detail}"
         ep.touched = True
         truth_eps[i] = {"class": "jerky_operator", "detail": f"operator {jerky_op}: {detail}", "step": None}
     if jerky_op is not None:
         truth_ops[jerky_op] = {
             "class": "jerky_operator", "episodes": jerky_eps,
-            "detail": "commanded, executed and joint-position series with 3x the mean |second difference| "
-                      "(seeded alternating noise, within action-space bounds); joint velocities follow "
-                      "the position noise"}
+            "detail": "commanded, executed and joint-position series made jerkier (seeded alternating "
+                      "noise, within action-space bounds) until the operator's median commanded jerk "
+                      "in each task x embodiment is 3x the median of the other operators' there (and "
+                      "at least 3x its own); joint velocities follow the position noise"}
     duplicates = []
     for i, cls in plan:
         ep = by_id[i]
@@ -1639,26 +1718,22 @@ def validate_findings(report):
     return findings, problems
 
 
-def audit_mentions(audit, operator, episodes):
-    """The audit's entries (outside its per-operator and per-group tables) that name the operator
-    or one of its episodes and mention jerk: an outlier episode by jerk, or any future jerk flag."""
-    hits = []
+def operator_flags(audit):
+    """The quality flags of `corral dataset audit --json` (docs/audit.md): its `operator_flags`
+    list, each {"operator", "task", "embodiment", "metric", "operator_value", "reference",
+    "ratio", "reason", "n_operator", "n_others", ...}. Style profiles are never flags."""
+    flags = audit.get("operator_flags")
+    if not isinstance(flags, list):
+        return None
+    return [f for f in flags if isinstance(f, dict)]
 
-    def walk(o, top=None):
-        if isinstance(o, dict):
-            if (o.get("operator_id") == operator or o.get("episode_id") in episodes) and "jerk" in json.dumps(o):
-                hits.append((top, o))
-                return
-            for v in o.values():
-                walk(v, top)
-        elif isinstance(o, list):
-            for v in o:
-                walk(v, top)
 
-    for key, value in audit.items():
-        if key not in ("operators", "groups", "options"):
-            walk(value, key)
-    return hits
+def flag_text(f):
+    ratio = f.get("ratio")
+    ratio = f"{ratio:.2f}x" if isinstance(ratio, (int, float)) else "n/a"
+    return (f"{f.get('operator')} on {f.get('task')}/{f.get('embodiment')}: {f.get('metric')} "
+            f"{f.get('operator_value')!r} vs {f.get('reference')!r} ({ratio}; n {f.get('n_operator')}"
+            f"/{f.get('n_others')})")
 
 
 def score(argv):
@@ -1668,8 +1743,9 @@ def score(argv):
     parser.add_argument("--truth", help="ground truth JSON (default OUT/truth.json)")
     parser.add_argument("--validate", required=True, help="output of `corral dataset validate --json OUT`")
     parser.add_argument("--audit", help="output of `corral dataset audit --json OUT`")
-    parser.add_argument("--clean-audit", help="`corral dataset audit --json` of the clean source, to show the "
-                                              "jerky operator's jerk against its own clean value")
+    parser.add_argument("--clean-audit", help="`corral dataset audit --json` of the clean source: every "
+                                              "operator flag in it is a false alarm; also shows the jerky "
+                                              "operator's jerk against its own clean value")
     parser.add_argument("--min-recall", type=float, default=1.0,
                         help="share of injected defects that must be flagged to pass (default 1.0)")
     parser.add_argument("--known-gap", action="append", default=[], metavar="CLASS",
@@ -1694,12 +1770,23 @@ def score(argv):
 
     findings, problems = validate_findings(load(args.validate, "validate --json"))
     audit = None
+    flags = []
     if args.audit:
         audit = load(args.audit, "audit --json")
         for e in audit.get("unreadable", []) or []:
             problems.append(f"audit unreadable: {json.dumps(e)[:200]}")
+        flags = operator_flags(audit)
+        if flags is None:
+            problems.append("audit --json has no operator_flags list")
+            flags = []
 
     clean = load(args.clean_audit, "audit --json") if args.clean_audit else None
+    clean_flags = []
+    if clean is not None:
+        clean_flags = operator_flags(clean)
+        if clean_flags is None:
+            problems.append("clean audit --json has no operator_flags list")
+            clean_flags = []
     episodes = truth["episodes"]
     dup_sources = {v["copy_of"]: k for k, v in episodes.items() if v and v["class"] == "content_duplicate"}
     rows = OrderedDict((c, {"injected": 0, "flagged": 0, "missed": 0, "codes": Counter(), "missed_ids": []})
@@ -1730,11 +1817,15 @@ def score(argv):
         row["injected"] += 1
         got = findings.get(eid) or []
         row["codes"].update(code for code, _ in got)
-        if got:
+        # Caught means caught for what it is: the code dataset-format.md §4.1 gives the defect.
+        expected = EXPECTED_CODE[t["class"]]
+        if any(code == expected for code, _ in got):
             row["flagged"] += 1
         else:
             row["missed"] += 1
-            row["missed_ids"].append((eid, t["detail"]))
+            other = sorted({code for code, _ in got})
+            why = f" (flagged only as {', '.join(other)}, not {expected})" if other else ""
+            row["missed_ids"].append((eid, t["detail"] + why))
     jerky_notes = []
     for op, t in truth.get("operators", {}).items():
         row = rows[t["class"]]
@@ -1742,27 +1833,31 @@ def score(argv):
         if audit is None:
             row["unscored"] = row.get("unscored", 0) + 1
             continue
-        hits = audit_mentions(audit, op, set(t["episodes"]))
-        ops = {o.get("operator_id"): o for o in audit.get("operators", [])}
-        mine = ops.get(op, {}).get("jerk")
-        others = sorted(o.get("jerk") for k, o in ops.items() if k != op and isinstance(o.get("jerk"), (int, float)))
-        if isinstance(mine, (int, float)):
-            note = f"audit jerk of {op}: {mine:.4g}"
+        mine = [f for f in flags if f.get("operator") == op]
+        hits = [f for f in mine if f.get("metric") in ("jerk", "relative_jerk")]
+        for f in hits:
+            note = f"audit jerk flag of {op}: {flag_text(f)}"
             if clean is not None:
                 before = {o.get("operator_id"): o.get("jerk") for o in clean.get("operators", [])}.get(op)
-                if isinstance(before, (int, float)) and before:
-                    note += f", clean {before:.4g} (x{mine / before:.2f})"
-            if others:
-                med = others[len(others) // 2] if len(others) % 2 else (others[len(others) // 2 - 1] + others[len(others) // 2]) / 2
-                note += f"; median of the other operators {med:.4g}"
+                after = {o.get("operator_id"): o.get("jerk") for o in audit.get("operators", [])}.get(op)
+                if isinstance(before, (int, float)) and isinstance(after, (int, float)) and before:
+                    note += f"; mean jerk {after:.4g}, clean {before:.4g} (x{after / before:.2f})"
             jerky_notes.append(note)
+        for f in mine:
+            if f.get("metric") not in ("jerk", "relative_jerk"):
+                jerky_notes.append(f"other flag on {op} (not counted): {flag_text(f)}")
         if hits:
             row["flagged"] += 1
-            row["codes"].update(top for top, _ in hits)
+            row["codes"].update("operator_flags.jerk" for _ in hits)
         else:
             row["missed"] += 1
-            row["missed_ids"].append((f"operator {op}", "no audit entry outside its operator row names it with jerk "
+            row["missed_ids"].append((f"operator {op}", "no operator flag on jerk in the audit "
                                                         f"({len(t['episodes'])} episodes)"))
+    # Any other operator flag is a false alarm: on an operator nothing was injected into, and
+    # every flag of the clean source's audit.
+    injected_ops = set(truth.get("operators", {}))
+    flag_false = [("corrupted", f) for f in flags if f.get("operator") not in injected_ops]
+    flag_false += [("clean", f) for f in clean_flags]
 
     print(f"score: {args.out} (seed {truth.get('seed')}): {sum(1 for v in episodes.values() if v)} defective "
           f"of {len(episodes)} episodes, {sum(1 for v in episodes.values() if v is None)} untouched")
@@ -1793,6 +1888,11 @@ def score(argv):
     print(f"false positives (findings on untouched episodes): {len(false_pos)}")
     for eid, code, detail in false_pos:
         print(f"  {eid}: {code}: {detail}")
+    if audit is not None or clean is not None:
+        print(f"false alarms (operator flags on operators nothing was injected into, or on the clean "
+              f"source): {len(flag_false)}")
+        for where, f in flag_false:
+            print(f"  {where}: {flag_text(f)}")
     if on_jerky:
         print(f"validate findings on jerky_operator episodes (not counted): {len(on_jerky)}")
         for eid, code, detail in on_jerky:
@@ -1809,9 +1909,9 @@ def score(argv):
     for p in problems:
         print(f"problem: {p}")
     recall = total["flagged"] / total["injected"] if total["injected"] else 1.0
-    ok = recall >= args.min_recall and not false_pos and not problems
+    ok = recall >= args.min_recall and not false_pos and not flag_false and not problems
     print(f"recall {recall:.3f} (need {args.min_recall:.3f}), {len(false_pos)} false positives, "
-          f"{len(problems)} problems: {'PASS' if ok else 'FAIL'}")
+          f"{len(flag_false)} false alarms, {len(problems)} problems: {'PASS' if ok else 'FAIL'}")
     return 0 if ok else 1
 
 

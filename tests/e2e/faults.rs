@@ -110,7 +110,14 @@ fn wait_bots(s: &Setup, bots: &mut [Proc]) {
 /// The coordinator's counts (via `corral status --json`) against the dataset's.
 fn check_counts(s: &Setup) {
     let out = Command::new(BIN)
-        .args(["--config", &s.config, "status", "--json"])
+        .args([
+            "--config",
+            &s.config,
+            "status",
+            "--json",
+            "--dataset",
+            &s.data,
+        ])
         .output()
         .unwrap();
     assert!(
@@ -147,6 +154,29 @@ fn check_counts(s: &Setup) {
         );
         assert!(row["successes"].as_u64().unwrap() >= row["target"].as_u64().unwrap());
     }
+    // `--dataset` adds each operator's quality: the audit's own score, for every operator.
+    let audit = Command::new(BIN)
+        .args(["--config", &s.config, "dataset", "audit", "--json", &s.data])
+        .output()
+        .unwrap();
+    assert!(
+        audit.status.success(),
+        "{}",
+        String::from_utf8_lossy(&audit.stderr)
+    );
+    let audit: serde_json::Value = serde_json::from_slice(&audit.stdout).unwrap();
+    let quality = status["operator_quality"]["operators"].as_array().unwrap();
+    let audited = audit["operators"].as_array().unwrap();
+    assert_eq!(quality.len(), audited.len(), "{status:#}");
+    for (q, a) in quality.iter().zip(audited) {
+        assert_eq!(q["operator_id"], a["operator_id"]);
+        assert_eq!(q["episodes"], a["episodes"]);
+        assert_eq!(q["quality_score"], a["quality_score"], "{q}");
+    }
+    assert!(
+        quality.iter().any(|q| q["quality_score"].is_number()),
+        "no operator scored: {status:#}"
+    );
 }
 
 /// Waits until the archiver logged `n` commits.

@@ -37,7 +37,7 @@ use std::sync::mpsc as std_mpsc;
 
 use corral_bus::{Bus, BusConfig, keys};
 use corral_dataset::provenance::Provenance;
-use corral_dataset::validate::{GateConfig, check_episode, content_duplicate};
+use corral_dataset::validate::{GateConfig, check_episode_with, content_duplicate};
 use corral_dataset::{
     CommitOutcome, CommitTags, DatasetError, DatasetSummary, DatasetWriter, Validation,
     WriterOptions,
@@ -289,7 +289,15 @@ pub fn archive_episode(
         Ok(signer) => trust.learn(signer),
         Err(refusal) => return Ok(Archived::Unproven(refusal)),
     }
-    let mut report = check_episode(record, gate);
+    let limits = writer.joint_limits(&record.meta);
+    let mut report =
+        check_episode_with(record, gate, limits.as_ref().and_then(|l| l.as_ref().ok()));
+    if let Some(Err(why)) = &limits {
+        report.skipped.push(format!(
+            "joint limits from the URDF of {}: {why}",
+            record.meta.embodiment
+        ));
+    }
     let fingerprint = corral_dataset::content_fingerprint(record);
     if let Some(first) = writer.content_duplicate_of(&fingerprint)
         && first != episode_id.as_str()

@@ -136,6 +136,12 @@ pub struct UpArgs {
     /// Give up if collection takes longer than this many seconds.
     #[arg(long, default_value_t = 600)]
     pub timeout_s: u64,
+    /// How the scripted operators drive, as a comma-separated list of `PROFICIENCY[:STYLE]`
+    /// (proficiency worse|okay|better|expert, style gentle|nominal|aggressive, default nominal)
+    /// given to the operators in turn, e.g. `better:gentle,better:aggressive` for operators of
+    /// one skill and two styles. Default: better:gentle, okay:aggressive, worse:nominal.
+    #[arg(long, value_delimiter = ',')]
+    pub profiles: Vec<String>,
 }
 
 #[derive(Debug, Args)]
@@ -297,6 +303,11 @@ pub struct StatusArgs {
     /// How long to wait for the coordinator's answer, seconds.
     #[arg(long, default_value_t = 5)]
     pub timeout_s: u64,
+    /// Also judge each operator's data in this dataset directory (the archiver's, e.g.
+    /// `data`): the audit's quality score (0–100, 50 = on par with the other operators of the
+    /// same tasks) and its flags, beside the coordinator's view.
+    #[arg(long)]
+    pub dataset: Option<PathBuf>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -313,11 +324,13 @@ pub enum DatasetCommand {
         #[arg(long)]
         stored: bool,
     },
-    /// Re-run the validation gate on every episode and print the findings; exits non-zero if
+    /// Re-run the validation gate on every episode and print the findings; with `--replay`,
+    /// also re-simulate every episode and compare it with its recording. Exits non-zero if
     /// any episode fails.
     Validate(crate::dataset_cmd::ValidateArgs),
     /// Per-dimension mean, std, min, max and quantiles of state, action and reward, from the
-    /// statistics stored with each episode.
+    /// statistics stored with each episode, with the validation verdicts: the current gate's
+    /// (re-run on every episode unless `--stored`) beside those stored at commit.
     Stats(crate::dataset_cmd::StatsArgs),
     /// Merge datasets into a new one: unique ids, duplicates dropped, statistics carried over.
     Merge(crate::dataset_cmd::MergeArgs),

@@ -26,10 +26,24 @@ pub struct AuditArgs {
     /// Flag a task × embodiment where one operator's share of episodes exceeds this, in (0, 1].
     #[arg(long, default_value_t = 0.5)]
     pub max_share: f64,
-    /// Flag episodes whose robust z-score (median / MAD within their task × embodiment)
-    /// exceeds this in absolute value.
+    /// Outlier episodes: floored z-score (median and 1.4826·MAD within their task ×
+    /// embodiment, the spread floored) above this in absolute value …
     #[arg(long, default_value_t = 3.5)]
     pub outlier_z: f64,
+    /// … and at least this many times the median, or at most its inverse.
+    #[arg(long, default_value_t = 3.0)]
+    pub outlier_ratio: f64,
+    /// Operator flags: the operator's median jerk, clip rate or idle share at least this many
+    /// times the other operators' reference in the same task × embodiment …
+    #[arg(long, default_value_t = 2.0)]
+    pub flag_ratio: f64,
+    /// … and at least this many (floored) spreads above it.
+    #[arg(long, default_value_t = 3.0)]
+    pub flag_z: f64,
+    /// Fewest episodes of an operator, and of the other operators together, in a task ×
+    /// embodiment before the operator is judged (flagged or given a style label) there.
+    #[arg(long, default_value_t = 3)]
+    pub min_episodes: usize,
 }
 
 /// Reads the plan with the coordinator's own parser and validation, keeping what the audit
@@ -75,13 +89,28 @@ pub fn run(args: AuditArgs, file: &crate::config::FileConfig) -> anyhow::Result<
     if !(args.max_share > 0.0 && args.max_share <= 1.0) {
         anyhow::bail!("--max-share must be in (0, 1], got {}", args.max_share);
     }
-    if !(args.outlier_z.is_finite() && args.outlier_z > 0.0) {
-        anyhow::bail!("--outlier-z must be positive, got {}", args.outlier_z);
+    for (name, value, least) in [
+        ("--outlier-z", args.outlier_z, 0.0),
+        ("--outlier-ratio", args.outlier_ratio, 1.0),
+        ("--flag-ratio", args.flag_ratio, 1.0),
+        ("--flag-z", args.flag_z, 0.0),
+    ] {
+        if !(value.is_finite() && value > least) {
+            anyhow::bail!("{name} must be a number above {least}, got {value}");
+        }
+    }
+    if args.min_episodes == 0 {
+        anyhow::bail!("--min-episodes must be at least 1");
     }
     let plan = args.plan.as_deref().map(load_plan).transpose()?;
     let options = AuditOptions {
         max_share: args.max_share,
         outlier_z: args.outlier_z,
+        outlier_ratio: args.outlier_ratio,
+        flag_ratio: args.flag_ratio,
+        flag_z: args.flag_z,
+        operator_min_episodes: args.min_episodes,
+        others_min_episodes: args.min_episodes,
         gate: crate::dataset_cmd::gate_config(file)?,
         ..AuditOptions::default()
     };

@@ -1,7 +1,10 @@
 //! `corral dataset validate | stats | merge | filter | recover`: thin wrappers around
-//! `corral_dataset`'s library functions, with tables or `--json` on stdout and progress bars on
-//! stderr (hidden when stderr is not a terminal).
+//! `corral_dataset`'s library functions (and, for `validate --replay`, [`crate::replay`]), with
+//! tables or `--json` on stdout and progress bars on stderr (hidden when stderr is not a
+//! terminal).
 
+use std::collections::BTreeMap;
+use std::num::NonZeroUsize;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
@@ -11,11 +14,12 @@ use corral_dataset::merge::{Progress, merge};
 use corral_dataset::recover::recover;
 use corral_dataset::stats::{GroupBy, dataset_stats};
 use corral_dataset::validate::GateConfig;
-use corral_dataset::verdicts::{EpisodeVerdict, judge_dataset};
-use corral_dataset::{DatasetReader, WriterOptions};
+use corral_dataset::verdicts::{EpisodeVerdict, GATE_VERSION_TAG, judge_dataset};
+use corral_dataset::{CurrentVerdicts, DatasetReader, WriterOptions};
 use serde::Serialize;
 
 use crate::config::FileConfig;
+use crate::replay::{DatasetReplay, replay_dataset};
 
 /// `println!` that reports a write error instead of panicking, and stops quietly when the
 /// reader of stdout has gone (`corral dataset stats DIR | head`).
@@ -57,6 +61,14 @@ pub struct ValidateArgs {
     /// Print the findings as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Also re-simulate every episode from its env_config, seed and recorded actions and
+    /// compare every recorded field bit for bit, as `corral replay` does; an episode that
+    /// diverges, or cannot be re-simulated, fails validation. Augmented copies are skipped.
+    #[arg(long)]
+    pub replay: bool,
+    /// Episodes re-simulated at once with `--replay` (default: one per core).
+    #[arg(long, requires = "replay")]
+    pub jobs: Option<NonZeroUsize>,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -76,6 +88,10 @@ pub struct StatsArgs {
     /// Print the statistics as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Report only the verdicts stored at commit, without re-running the gate on every
+    /// episode (reads no episode data).
+    #[arg(long)]
+    pub stored: bool,
 }
 
 #[derive(Debug, Args)]
@@ -193,6 +209,21 @@ struct ValidateSummary<'a> {
     gate: &'a GateConfig,
     results: &'a [EpisodeVerdict],
     unreadable: &'a [corral_dataset::verdicts::Unreadable],
+    /// Every episode re-simulated (`--replay`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    replay: Option<&'a DatasetReplay>,
+}
+
+/// A progress bar over episodes on stderr; hidden when stderr is not a terminal.
+fn episode_bar(what: &str, episodes: usize) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(episodes as u64);
+    if let Ok(style) = indicatif::ProgressStyle::with_template(
+        "{msg} [{bar:30}] {pos}/{len} episodes ({per_sec}, {eta})",
+    ) {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar.set_message(what.to_owned());
+    bar
 }
 
 /// `corral dataset validate`.
@@ -202,6 +233,16 @@ pub fn validate(args: ValidateArgs, file: &FileConfig) -> anyhow::Result<()> {
     let bar = progress_bar("validating");
     let verdicts = judge_dataset(&reader, &gate, &mut update(&bar));
     bar.finish_and_clear();
+    let replay = args.replay.then(|| {
+        let jobs = args.jobs.map_or_else(
+            || std::thread::available_parallelism().map_or(1, NonZeroUsize::get),
+            NonZeroUsize::get,
+        );
+        let bar = episode_bar("replaying", reader.episodes().len());
+        let replay = replay_dataset(&reader, jobs, &|| bar.inc(1));
+        bar.finish_and_clear();
+        replay
+    });
     let failed = verdicts.episodes.iter().filter(|r| !r.passed).count();
     let summary = ValidateSummary {
         dataset: args.path.clone(),
@@ -212,64 +253,123 @@ pub fn validate(args: ValidateArgs, file: &FileConfig) -> anyhow::Result<()> {
         gate: &verdicts.gate,
         results: &verdicts.episodes,
         unreadable: &verdicts.unreadable,
+        replay: replay.as_ref(),
     };
     if args.json {
         print_json(&summary)?;
     } else {
-        for r in summary.results {
-            if r.passed && !r.disagrees() {
-                continue;
-            }
-            if r.passed {
-                say!(
-                    "{}  passes now (stored as {} by gate v{})",
-                    r.episode_id,
-                    r.stored,
-                    r.stored_gate
-                );
-                for reason in &r.stored_reasons {
-                    say!("    stored: {reason}");
-                }
-                continue;
-            }
+        print_validate(&summary)?;
+    }
+    let mut problems = Vec::new();
+    if !summary.unreadable.is_empty() {
+        problems.push(format!(
+            "{} episodes could not be read (see above)",
+            summary.unreadable.len()
+        ));
+    }
+    if failed > 0 {
+        problems.push(format!(
+            "{failed} of {} episodes fail the validation gate",
+            summary.episodes
+        ));
+    }
+    if let Some(r) = &replay {
+        if !r.diverged.is_empty() {
+            problems.push(format!(
+                "{} of {} episodes diverge from their re-simulation",
+                r.diverged.len(),
+                r.episodes
+            ));
+        }
+        if !r.not_replayable.is_empty() {
+            problems.push(format!(
+                "{} of {} episodes cannot be re-simulated",
+                r.not_replayable.len(),
+                r.episodes
+            ));
+        }
+    }
+    if !problems.is_empty() {
+        bail!("{}", problems.join("; "));
+    }
+    Ok(())
+}
+
+/// The text form of `validate`: only what needs a look, then the counts.
+fn print_validate(summary: &ValidateSummary<'_>) -> anyhow::Result<()> {
+    for r in summary.results {
+        if r.passed && !r.disagrees() {
+            continue;
+        }
+        if r.passed {
             say!(
-                "{}  FAILED (stored as {} by gate v{})",
+                "{}  passes now (stored as {} by gate v{})",
                 r.episode_id,
                 r.stored,
                 r.stored_gate
             );
-            for f in &r.report.findings {
-                say!("    {f}");
+            for reason in &r.stored_reasons {
+                say!("    stored: {reason}");
             }
-        }
-        for u in summary.unreadable {
-            say!("{}  UNREADABLE: {}", u.episode_id, u.error);
+            continue;
         }
         say!(
-            "{} episodes checked by gate v{}: {} passed, {} failed, {} judged differently from \
-             their stored verdict{}",
-            summary.episodes,
-            summary.gate_version,
-            summary.episodes - failed,
-            failed,
-            summary.judged_differently,
-            if summary.unreadable.is_empty() {
-                String::new()
+            "{}  FAILED (stored as {} by gate v{})",
+            r.episode_id,
+            r.stored,
+            r.stored_gate
+        );
+        for f in &r.report.findings {
+            say!("    {f}");
+        }
+    }
+    for u in summary.unreadable {
+        say!("{}  UNREADABLE: {}", u.episode_id, u.error);
+    }
+    if let Some(r) = summary.replay {
+        for d in &r.diverged {
+            say!(
+                "{}  REPLAY DIVERGED at step {}: {} recorded {}, replayed {}",
+                d.episode_id,
+                d.step,
+                d.field,
+                d.recorded,
+                d.replayed
+            );
+        }
+        for n in &r.not_replayable {
+            say!("{}  NOT REPLAYABLE: {}", n.episode_id, n.reason);
+        }
+    }
+    let failed = summary.failed;
+    say!(
+        "{} episodes checked by gate v{}: {} passed, {} failed, {} judged differently from \
+         their stored verdict{}",
+        summary.episodes,
+        summary.gate_version,
+        summary.episodes - failed,
+        failed,
+        summary.judged_differently,
+        if summary.unreadable.is_empty() {
+            String::new()
+        } else {
+            format!(", {} unreadable", summary.unreadable.len())
+        }
+    );
+    if let Some(r) = summary.replay {
+        say!(
+            "{} episodes re-simulated on {} threads: {} identical, {} diverged, {} not \
+             replayable{}",
+            r.episodes - r.augmented,
+            r.jobs,
+            r.identical,
+            r.diverged.len(),
+            r.not_replayable.len(),
+            if r.augmented > 0 {
+                format!(" ({} augmented copies not replayed)", r.augmented)
             } else {
-                format!(", {} unreadable", summary.unreadable.len())
+                String::new()
             }
-        );
-    }
-    if !summary.unreadable.is_empty() {
-        bail!(
-            "{} episodes could not be read (see above)",
-            summary.unreadable.len()
-        );
-    }
-    if failed > 0 {
-        bail!(
-            "{failed} of {} episodes fail the validation gate",
-            summary.episodes
         );
     }
     Ok(())
@@ -279,8 +379,120 @@ fn fmt_num(v: Option<f64>) -> String {
     v.map_or_else(|| "-".to_owned(), |v| format!("{v:.4}"))
 }
 
+/// The verdicts `stats` prints beside the statistics: those stored at commit and, unless
+/// `--stored`, the current gate's (re-run on every episode, as `info` does), so that figures
+/// are never read as those of clean data when today's gate fails some of the episodes.
+#[derive(Debug, Serialize)]
+struct StatsVerdicts {
+    /// Stored at commit.
+    stored: StoredVerdicts,
+    /// The current gate's; `null` with `--stored`.
+    current: Option<CurrentVerdicts>,
+}
+
+#[derive(Debug, Serialize)]
+struct StoredVerdicts {
+    passed: u64,
+    quarantined: u64,
+    /// Quarantined episodes per defect code; an episode with several defects counts under each.
+    quarantine_reasons: BTreeMap<String, u64>,
+    /// Episodes per version of the gate that made their stored verdict (1: before the
+    /// `validation_gate` tag existed).
+    gate_versions: BTreeMap<u32, u64>,
+}
+
+/// The stored verdicts (from the tags only) and, unless `stored`, the current gate's.
+fn stats_verdicts(
+    reader: &DatasetReader,
+    stored: bool,
+    file: &FileConfig,
+) -> anyhow::Result<StatsVerdicts> {
+    let mut info = reader.info().context("while reading the dataset")?;
+    if !stored {
+        let gate = gate_config(file)?;
+        let bar = progress_bar("checking");
+        let verdicts = judge_dataset(reader, &gate, &mut update(&bar));
+        bar.finish_and_clear();
+        info.set_current(&verdicts);
+    }
+    let mut gate_versions = BTreeMap::new();
+    for meta in reader.episodes() {
+        // As `judge_dataset` reads it: an episode without the tag was judged by gate 1.
+        let version = reader
+            .raw_tags(&meta.episode_id)
+            .and_then(|t| t.get(GATE_VERSION_TAG))
+            .and_then(|v| v.parse::<u32>().ok())
+            .unwrap_or(1);
+        *gate_versions.entry(version).or_default() += 1;
+    }
+    Ok(StatsVerdicts {
+        stored: StoredVerdicts {
+            passed: info.passed,
+            quarantined: info.quarantined,
+            quarantine_reasons: info.quarantine_reasons,
+            gate_versions,
+        },
+        current: info.current,
+    })
+}
+
+/// `too_short 2, non_finite 1`, or `none`.
+fn codes(counts: &BTreeMap<String, u64>) -> String {
+    if counts.is_empty() {
+        return "none".to_owned();
+    }
+    let parts: Vec<String> = counts.iter().map(|(c, n)| format!("{c} {n}")).collect();
+    parts.join(", ")
+}
+
+impl std::fmt::Display for StatsVerdicts {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let s = &self.stored;
+        let gates: Vec<String> = s
+            .gate_versions
+            .iter()
+            .map(|(v, n)| format!("v{v}: {n}"))
+            .collect();
+        let stored = format!(
+            "{} passed, {} quarantined (by gate {})",
+            s.passed,
+            s.quarantined,
+            gates.join(", ")
+        );
+        match &self.current {
+            None => writeln!(
+                f,
+                "validation: stored at commit, not re-checked: {stored}; quarantine reasons: {}",
+                codes(&s.quarantine_reasons)
+            ),
+            Some(c) => {
+                writeln!(
+                    f,
+                    "validation: current gate v{}: {} passed, {} failed{}; failing checks: {}",
+                    c.gate_version,
+                    c.passed,
+                    c.failed,
+                    if c.unreadable > 0 {
+                        format!(", {} unreadable", c.unreadable)
+                    } else {
+                        String::new()
+                    },
+                    codes(&c.failing_checks)
+                )?;
+                writeln!(
+                    f,
+                    "            stored at commit: {stored}; quarantine reasons: {}; {} judged \
+                     differently now",
+                    codes(&s.quarantine_reasons),
+                    c.judged_differently
+                )
+            }
+        }
+    }
+}
+
 /// `corral dataset stats`.
-pub fn stats(args: StatsArgs) -> anyhow::Result<()> {
+pub fn stats(args: StatsArgs, file: &FileConfig) -> anyhow::Result<()> {
     let reader = open(&args.path)?;
     let by = args.by.map(|b| match b {
         ByArg::Operator => GroupBy::Operator,
@@ -288,25 +500,36 @@ pub fn stats(args: StatsArgs) -> anyhow::Result<()> {
         ByArg::Task => GroupBy::Task,
     });
     let groups = dataset_stats(&reader, by).context("while reading statistics")?;
+    let verdicts = stats_verdicts(&reader, args.stored, file)?;
     if args.json {
         #[derive(Serialize)]
-        struct Out<'a> {
+        struct Group<'a> {
             key: &'a str,
             episodes: u64,
             steps: u64,
             dimensions: Vec<corral_dataset::stats::DimSummary>,
         }
-        let out: Vec<Out<'_>> = groups
+        #[derive(Serialize)]
+        struct Out<'a> {
+            groups: Vec<Group<'a>>,
+            validation: &'a StatsVerdicts,
+        }
+        let groups = groups
             .iter()
-            .map(|g| Out {
+            .map(|g| Group {
                 key: &g.key,
                 episodes: g.episodes,
                 steps: g.stats.steps,
                 dimensions: g.summary(),
             })
             .collect();
-        return print_json(&out);
+        return print_json(&Out {
+            groups,
+            validation: &verdicts,
+        });
     }
+    // First, so that `| head` keeps it.
+    say!("{}", verdicts.to_string().trim_end());
     if groups.is_empty() {
         say!("no episodes");
     }
@@ -568,6 +791,8 @@ mod tests {
         let args = |path: &Path| ValidateArgs {
             path: path.to_owned(),
             json: true,
+            replay: false,
+            jobs: None,
         };
         validate(args(&good), &FileConfig::default()).unwrap();
         let bad = tmp.path().join("bad");
@@ -598,12 +823,18 @@ mod tests {
         let b = tmp.path().join("b");
         dataset(&b, &[episode("s2-e000", 12)]);
         for by in [None, Some(ByArg::Operator), Some(ByArg::Task)] {
-            stats(StatsArgs {
-                path: a.clone(),
-                by,
-                json: by.is_some(),
-            })
-            .unwrap();
+            for stored in [false, true] {
+                stats(
+                    StatsArgs {
+                        path: a.clone(),
+                        by,
+                        json: by.is_some(),
+                        stored,
+                    },
+                    &FileConfig::default(),
+                )
+                .unwrap();
+            }
         }
         let merged = tmp.path().join("merged");
         merge_cmd(MergeArgs {

@@ -175,7 +175,7 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
             dataset_cmd::info(&path, json, stored, &file)
         }
         Command::Dataset(DatasetCommand::Validate(args)) => dataset_cmd::validate(args, &file),
-        Command::Dataset(DatasetCommand::Stats(args)) => dataset_cmd::stats(args),
+        Command::Dataset(DatasetCommand::Stats(args)) => dataset_cmd::stats(args, &file),
         Command::Dataset(DatasetCommand::Merge(args)) => dataset_cmd::merge_cmd(args),
         Command::Dataset(DatasetCommand::Filter(args)) => dataset_cmd::filter(args),
         Command::Dataset(DatasetCommand::Recover(args)) => dataset_cmd::recover_cmd(args),

@@ -1,5 +1,7 @@
 //! `corral replay EPISODE_ID --dataset DIR`: re-simulates a recorded episode from its
 //! environment config, seed and commanded actions, and compares every step with the recording.
+//! [`replay_dataset`] does it for every episode of a dataset on several threads, for `corral
+//! dataset validate --replay`.
 //!
 //! Why: a dataset is only as trustworthy as its physics. If an episode re-simulates bit for bit,
 //! what it records (states, executed actions, rewards, success) is exactly what those commands
@@ -63,6 +65,55 @@ pub struct Divergence {
     pub step: u32,
     /// What differed, e.g. `state.joint_positions[1]`, `objects[cube].position[2]`, `reward`.
     pub field: String,
+    /// What the recording holds there.
+    pub recorded: Seen,
+    /// What the re-simulation gave.
+    pub replayed: Seen,
+}
+
+/// One side of a divergence. In JSON: a number (a non-finite one as the string `inf`, `-inf`
+/// or `NaN`, as the dataset format writes them), a flag, or a description of what was there
+/// (`absent`, `3 values`, an outcome, the simulator's error).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Seen {
+    /// A recorded or simulated number.
+    Number(f64),
+    /// A flag (success, done).
+    Flag(bool),
+    /// Anything else.
+    Text(String),
+}
+
+impl Serialize for Seen {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            Seen::Number(x) if x.is_finite() => s.serialize_f64(*x),
+            Seen::Number(x) if x.is_nan() => s.serialize_str("NaN"),
+            Seen::Number(x) if *x > 0.0 => s.serialize_str("inf"),
+            Seen::Number(_) => s.serialize_str("-inf"),
+            Seen::Flag(b) => s.serialize_bool(*b),
+            Seen::Text(t) => s.serialize_str(t),
+        }
+    }
+}
+
+impl std::fmt::Display for Seen {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Seen::Number(x) => write!(f, "{x}"),
+            Seen::Flag(b) => write!(f, "{b}"),
+            Seen::Text(t) => f.write_str(t),
+        }
+    }
+}
+
+fn text(t: impl Into<String>) -> Seen {
+    Seen::Text(t.into())
+}
+
+/// The outcome as the dataset's `outcome` tag spells it (the variant's name in lower case).
+fn outcome_name(o: EpisodeOutcome) -> Seen {
+    text(format!("{o:?}").to_lowercase())
 }
 
 /// The result of replaying one episode.
@@ -104,12 +155,20 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
             .map(|m| m.episode_id.clone())
             .collect(),
     };
+    let jobs = if ids.len() > 1 {
+        std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
+    } else {
+        1
+    };
     let mut diverged = Vec::new();
-    for id in &ids {
-        let record = reader
-            .read_episode(id)
-            .with_context(|| format!("while reading episode {id}"))?;
-        let report = replay(&record, args.tolerance)?;
+    for (id, result) in ids
+        .iter()
+        .zip(replay_episodes(&reader, &ids, jobs, args.tolerance, &|| {}))
+    {
+        let report = match result {
+            Ok(report) => report,
+            Err(reason) => bail!("episode {id} cannot be replayed: {reason}"),
+        };
         if args.json {
             let json = if args.all {
                 serde_json::to_string(&report)
@@ -157,6 +216,166 @@ fn describe(r: &ReplayReport) -> String {
     )
 }
 
+/// What became of one episode of a replay over many: its report, or why it could not be
+/// re-simulated (it could not be read, its env_config does not parse, its task or robot is
+/// unknown here, or the simulator panicked on it).
+pub type Replayed = Result<ReplayReport, String>;
+
+/// Reads and replays every episode of `ids` on `jobs` threads taking episodes from one shared
+/// counter (each holds one episode at a time), and returns the results in the order of `ids`.
+/// `done` is called, from the thread that did it, after each episode. Never panics on an
+/// episode: a panic in the simulator makes that one an `Err`.
+pub fn replay_episodes(
+    reader: &corral_dataset::DatasetReader,
+    ids: &[String],
+    jobs: usize,
+    tolerance: f64,
+    done: &(dyn Fn() + Sync),
+) -> Vec<Replayed> {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let next = AtomicUsize::new(0);
+    let jobs = jobs.clamp(1, ids.len().max(1));
+    let mut results: Vec<Option<Replayed>> = ids.iter().map(|_| None).collect();
+    std::thread::scope(|scope| {
+        let threads: Vec<_> = (0..jobs)
+            .map(|_| {
+                scope.spawn(|| {
+                    let mut mine = Vec::new();
+                    loop {
+                        let i = next.fetch_add(1, Ordering::Relaxed);
+                        let Some(id) = ids.get(i) else { break };
+                        mine.push((i, replay_one(reader, id, tolerance)));
+                        done();
+                    }
+                    mine
+                })
+            })
+            .collect();
+        for thread in threads {
+            // A thread only panics outside `replay_one`'s guard, i.e. never; its episodes
+            // would then stay `None`, reported below.
+            if let Ok(mine) = thread.join() {
+                for (i, r) in mine {
+                    results[i] = Some(r);
+                }
+            }
+        }
+    });
+    results
+        .into_iter()
+        .map(|r| r.unwrap_or_else(|| Err("its replay thread died".into())))
+        .collect()
+}
+
+/// Reads and replays one episode, turning every failure (a panic included) into a reason.
+fn replay_one(reader: &corral_dataset::DatasetReader, id: &str, tolerance: f64) -> Replayed {
+    let run = || -> Replayed {
+        let record = match reader.read_episode(id) {
+            Ok(r) => r,
+            Err(e) => return Err(format!("it could not be read: {e}")),
+        };
+        replay(&record, tolerance).map_err(|e| format!("{e:#}"))
+    };
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(run)).unwrap_or_else(|panic| {
+        let message = panic
+            .downcast_ref::<&str>()
+            .map(|s| (*s).to_owned())
+            .or_else(|| panic.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "no message".into());
+        Err(format!("the simulator panicked on it: {message}"))
+    })
+}
+
+/// `corral dataset validate --replay`: every episode of a dataset re-simulated and compared
+/// bit for bit (tolerance 0). `identical + diverged + not_replayable + augmented = episodes`.
+#[derive(Debug, Clone, Serialize)]
+pub struct DatasetReplay {
+    /// Episodes in the dataset.
+    pub episodes: usize,
+    /// Episodes that re-simulate bit for bit.
+    pub identical: usize,
+    /// Episodes that do not, each with its first divergence, in commit order.
+    pub diverged: Vec<DivergedEpisode>,
+    /// Episodes that could not be re-simulated, with the reason.
+    pub not_replayable: Vec<NotReplayable>,
+    /// Augmented copies (`corral dataset augment`), not replayed: their observations or actions
+    /// are no longer the simulator's by design.
+    pub augmented: usize,
+    /// Threads that re-simulated them.
+    pub jobs: usize,
+}
+
+/// An episode whose re-simulation differs from its recording, where it first did.
+#[derive(Debug, Clone, Serialize)]
+pub struct DivergedEpisode {
+    /// Episode.
+    pub episode_id: String,
+    /// What differed first (see [`Divergence::field`]).
+    pub field: String,
+    /// At which step.
+    pub step: u32,
+    /// What the recording holds there.
+    pub recorded: Seen,
+    /// What the re-simulation gave.
+    pub replayed: Seen,
+}
+
+/// An episode that could not be re-simulated.
+#[derive(Debug, Clone, Serialize)]
+pub struct NotReplayable {
+    /// Episode.
+    pub episode_id: String,
+    /// Why, e.g. `while building lift on franka: unknown task …`.
+    pub reason: String,
+}
+
+/// Replays every episode of `reader` but its augmented copies on `jobs` threads (see
+/// [`replay_episodes`]); `done` is called once per episode of the dataset.
+pub fn replay_dataset(
+    reader: &corral_dataset::DatasetReader,
+    jobs: usize,
+    done: &(dyn Fn() + Sync),
+) -> DatasetReplay {
+    let entries = reader.entries();
+    let ids: Vec<String> = entries
+        .iter()
+        .filter(|e| !corral_dataset::augment::is_augmented(e))
+        .map(|e| e.meta.episode_id.clone())
+        .collect();
+    let mut summary = DatasetReplay {
+        episodes: entries.len(),
+        identical: 0,
+        diverged: Vec::new(),
+        not_replayable: Vec::new(),
+        augmented: entries.len() - ids.len(),
+        jobs: jobs.clamp(1, ids.len().max(1)),
+    };
+    // Augmented copies are done as soon as they are set aside.
+    (0..summary.augmented).for_each(|_| done());
+    for (id, result) in ids
+        .iter()
+        .zip(replay_episodes(reader, &ids, jobs, 0.0, done))
+    {
+        match result {
+            Ok(r) => match r.first {
+                None => summary.identical += 1,
+                Some(d) => summary.diverged.push(DivergedEpisode {
+                    episode_id: r.episode_id,
+                    field: d.field,
+                    step: d.step,
+                    recorded: d.recorded,
+                    replayed: d.replayed,
+                }),
+            },
+            Err(reason) => summary.not_replayable.push(NotReplayable {
+                episode_id: id.clone(),
+                reason,
+            }),
+        }
+    }
+    summary
+}
+
 /// The environment config an episode ran with.
 pub fn env_config_of(meta: &EpisodeMeta) -> anyhow::Result<EnvConfig> {
     if meta.env_config.trim().is_empty() {
@@ -189,7 +408,13 @@ pub fn replay(record: &EpisodeRecord, tolerance: f64) -> anyhow::Result<ReplayRe
             Err(e) => {
                 // The recorded action could not be applied (or the episode was already over):
                 // nothing after this point can match.
-                worst.note(index, "step", f64::INFINITY);
+                worst.note(
+                    index,
+                    "step",
+                    f64::INFINITY,
+                    text("applied"),
+                    text(format!("refused: {e}")),
+                );
                 tracing::debug!(error = %e, step = index, "replay step failed");
                 compared += 1;
                 break;
@@ -198,7 +423,13 @@ pub fn replay(record: &EpisodeRecord, tolerance: f64) -> anyhow::Result<ReplayRe
         compare_result(&mut worst, index, &result, step);
         if result.done() && i != last {
             // The task ended the episode here, yet more steps were recorded.
-            worst.note(index, "done", f64::INFINITY);
+            worst.note(
+                index,
+                "done",
+                f64::INFINITY,
+                Seen::Flag(false),
+                Seen::Flag(true),
+            );
         }
         if i == last {
             compare_ending(&mut worst, index, &result, meta);
@@ -210,7 +441,13 @@ pub fn replay(record: &EpisodeRecord, tolerance: f64) -> anyhow::Result<ReplayRe
         observed = result.observed;
     }
     if (compared as usize) < record.steps.len() {
-        worst.note(compared, "steps (re-simulation ended early)", f64::INFINITY);
+        worst.note(
+            compared,
+            "steps (re-simulation ended early)",
+            f64::INFINITY,
+            Seen::Number(record.steps.len() as f64),
+            Seen::Number(f64::from(compared)),
+        );
     }
     let max = worst.best.as_ref().map_or(0.0, |d| d.value);
     Ok(ReplayReport {
@@ -233,7 +470,13 @@ fn compare_ending(w: &mut Worst, index: u32, result: &StepResult, meta: &Episode
     // holds at this step, or not).
     let expected = result.outcome().unwrap_or(EpisodeOutcome::Failure);
     if meta.outcome != expected {
-        w.note(index, "outcome", f64::INFINITY);
+        w.note(
+            index,
+            "outcome",
+            f64::INFINITY,
+            outcome_name(meta.outcome),
+            outcome_name(expected),
+        );
     }
     w.flag(index, "success (episode)", result.success, meta.success);
 }
@@ -246,45 +489,75 @@ struct Worst {
 }
 
 impl Worst {
-    fn note(&mut self, step: u32, field: &str, value: f64) {
-        if value > 0.0 && self.first.is_none() {
-            self.first = Some(Divergence {
-                value,
-                step,
-                field: field.to_string(),
-            });
-        }
-        if value > 0.0 && self.best.as_ref().is_none_or(|b| value > b.value) {
-            self.best = Some(Divergence {
-                value,
-                step,
-                field: field.to_string(),
-            });
-        }
-    }
-
-    fn number(&mut self, step: u32, field: &str, a: f64, b: f64) {
-        self.note(step, field, diff(a, b));
-    }
-
-    fn numbers(&mut self, step: u32, field: &str, a: &[f64], b: &[f64]) {
-        if a.len() != b.len() {
-            self.note(step, &format!("{field} (length)"), f64::INFINITY);
+    /// A divergence of `value` (0: none) at `step` in `field`, between what the recording holds
+    /// and what the re-simulation gave.
+    fn note(&mut self, step: u32, field: &str, value: f64, recorded: Seen, replayed: Seen) {
+        if value <= 0.0 {
             return;
         }
-        for (k, (x, y)) in a.iter().zip(b).enumerate() {
+        let d = Divergence {
+            value,
+            step,
+            field: field.to_string(),
+            recorded,
+            replayed,
+        };
+        if self.best.as_ref().is_none_or(|b| value > b.value) {
+            self.best = Some(d.clone());
+        }
+        if self.first.is_none() {
+            self.first = Some(d);
+        }
+    }
+
+    /// `sim` is the re-simulated number, `rec` the recorded one (as in every method below).
+    fn number(&mut self, step: u32, field: &str, sim: f64, rec: f64) {
+        self.note(
+            step,
+            field,
+            diff(sim, rec),
+            Seen::Number(rec),
+            Seen::Number(sim),
+        );
+    }
+
+    fn numbers(&mut self, step: u32, field: &str, sim: &[f64], rec: &[f64]) {
+        if sim.len() != rec.len() {
+            let values = |n: usize| text(format!("{n} values"));
+            self.note(
+                step,
+                &format!("{field} (length)"),
+                f64::INFINITY,
+                values(rec.len()),
+                values(sim.len()),
+            );
+            return;
+        }
+        for (k, (x, y)) in sim.iter().zip(rec).enumerate() {
             self.number(step, &format!("{field}[{k}]"), *x, *y);
         }
     }
 
-    fn flag(&mut self, step: u32, field: &str, a: bool, b: bool) {
-        if a != b {
-            self.note(step, field, f64::INFINITY);
+    fn flag(&mut self, step: u32, field: &str, sim: bool, rec: bool) {
+        if sim != rec {
+            self.note(step, field, f64::INFINITY, Seen::Flag(rec), Seen::Flag(sim));
         }
     }
 
-    fn pose(&mut self, step: u32, field: &str, a: Option<&Pose>, b: Option<&Pose>) {
-        match (a, b) {
+    /// One side is there and the other is not.
+    fn presence(&mut self, step: u32, field: &str, sim: bool, rec: bool) {
+        let seen = |there: bool| text(if there { "present" } else { "absent" });
+        self.note(
+            step,
+            &format!("{field} (presence)"),
+            f64::INFINITY,
+            seen(rec),
+            seen(sim),
+        );
+    }
+
+    fn pose(&mut self, step: u32, field: &str, sim: Option<&Pose>, rec: Option<&Pose>) {
+        match (sim, rec) {
             (None, None) => {}
             (Some(a), Some(b)) => {
                 self.numbers(step, &format!("{field}.position"), &a.position, &b.position);
@@ -295,29 +568,42 @@ impl Worst {
                     &b.orientation,
                 );
             }
-            _ => self.note(step, &format!("{field} (presence)"), f64::INFINITY),
+            _ => self.presence(step, field, sim.is_some(), rec.is_some()),
         }
     }
 
-    fn gripper(&mut self, step: u32, a: Option<&GripperState>, b: Option<&GripperState>) {
-        match (a, b) {
+    fn gripper(&mut self, step: u32, sim: Option<&GripperState>, rec: Option<&GripperState>) {
+        match (sim, rec) {
             (None, None) => {}
             (Some(a), Some(b)) => {
                 self.number(step, "gripper.width_m", a.width_m, b.width_m);
                 self.number(step, "gripper.force_n", a.force_n, b.force_n);
             }
-            _ => self.note(step, "gripper (presence)", f64::INFINITY),
+            _ => self.presence(step, "gripper", sim.is_some(), rec.is_some()),
         }
     }
 
-    fn objects(&mut self, step: u32, a: &[ObjectState], b: &[ObjectState]) {
-        if a.len() != b.len() {
-            self.note(step, "objects (count)", f64::INFINITY);
+    fn objects(&mut self, step: u32, sim: &[ObjectState], rec: &[ObjectState]) {
+        if sim.len() != rec.len() {
+            let objects = |n: usize| text(format!("{n} objects"));
+            self.note(
+                step,
+                "objects (count)",
+                f64::INFINITY,
+                objects(rec.len()),
+                objects(sim.len()),
+            );
             return;
         }
-        for (x, y) in a.iter().zip(b) {
+        for (x, y) in sim.iter().zip(rec) {
             if x.name != y.name {
-                self.note(step, &format!("objects[{}] (name)", y.name), f64::INFINITY);
+                self.note(
+                    step,
+                    &format!("objects[{}] (name)", y.name),
+                    f64::INFINITY,
+                    text(y.name.clone()),
+                    text(x.name.clone()),
+                );
                 continue;
             }
             self.pose(
@@ -564,6 +850,37 @@ mod tests {
         let report = replay(&r, 0.0).unwrap();
         assert!(!report.ok);
         assert_eq!(report.first.unwrap().step, 0);
+    }
+
+    #[test]
+    fn a_divergence_names_what_was_recorded_and_what_was_replayed() {
+        let mut r = record(corral_sim::CARTPOLE_BALANCE, 4, 1);
+        let k = 6;
+        let original = r.steps[k].state.joint_velocities[1];
+        r.steps[k].state.joint_velocities[1] = 9.5;
+        let first = replay(&r, 0.0).unwrap().first.unwrap();
+        assert_eq!(
+            (first.step as usize, first.field.as_str()),
+            (k, "state.joint_velocities[1]")
+        );
+        assert_eq!(first.recorded, Seen::Number(9.5));
+        assert_eq!(first.replayed, Seen::Number(original));
+        // A recorded flag and outcome, and non-finite numbers, as JSON.
+        let mut r = record(corral_sim::PENDULUM_SWINGUP, 4, 1);
+        r.meta.outcome = EpisodeOutcome::Aborted;
+        let first = replay(&r, 0.0).unwrap().first.unwrap();
+        assert_eq!(first.field, "outcome");
+        assert_eq!(first.recorded, Seen::Text("aborted".into()));
+        assert_ne!(first.replayed, first.recorded);
+        let json = serde_json::to_string(&[
+            Seen::Number(f64::INFINITY),
+            Seen::Number(f64::NEG_INFINITY),
+            Seen::Number(f64::NAN),
+            Seen::Number(0.5),
+            Seen::Flag(true),
+        ])
+        .unwrap();
+        assert_eq!(json, r#"["inf","-inf","NaN",0.5,true]"#);
     }
 
     #[test]

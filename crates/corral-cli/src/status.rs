@@ -3,10 +3,12 @@
 //! dashboard serves at `/status.json`.
 
 use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use anyhow::{Context, bail};
 use corral_bus::{Bus, BusConfig, keys};
+use corral_dataset::audit::{AuditOptions, audit_dir};
 use corral_wire::Message;
 use corral_wire::coordinator_to_client::Status;
 
@@ -45,14 +47,126 @@ pub async fn run(args: StatusArgs, file: &FileConfig) -> anyhow::Result<()> {
             bus_config.connect.join(", ")
         ),
     };
+    let quality = match &args.dataset {
+        Some(dir) => Some(operator_quality(dir, file)?),
+        None => None,
+    };
     if args.json {
+        let mut value =
+            serde_json::to_value(&status).context("while encoding the status as JSON")?;
+        if let (Some(q), Some(map)) = (&quality, value.as_object_mut()) {
+            map.insert(
+                "operator_quality".to_owned(),
+                serde_json::to_value(q).context("while encoding the operator quality")?,
+            );
+        }
         let json =
-            serde_json::to_string_pretty(&status).context("while encoding the status as JSON")?;
+            serde_json::to_string_pretty(&value).context("while encoding the status as JSON")?;
         println!("{json}");
     } else {
         print!("{}", render(&status));
+        if let Some(q) = &quality {
+            print!("{}", render_quality(q));
+        }
     }
     Ok(())
+}
+
+/// What `--dataset` adds: each operator's quality as the audit judges the dataset.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct OperatorQuality {
+    /// Dataset directory judged.
+    pub dataset: PathBuf,
+    /// Per operator, in the audit's order.
+    pub operators: Vec<OperatorQualityRow>,
+}
+
+/// One operator's quality.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct OperatorQualityRow {
+    /// Operator id.
+    pub operator_id: String,
+    /// Episodes in the dataset.
+    pub episodes: u64,
+    /// Success rate.
+    pub success_rate: Option<f64>,
+    /// The audit's quality score, 0–100 (`None`: never shared a task with another operator).
+    pub quality_score: Option<f64>,
+    /// The audit's flags on this operator, each with its reason.
+    pub flags: Vec<String>,
+}
+
+/// Audits `dir` (the gate thresholds of the config file) and keeps each operator's score.
+fn operator_quality(dir: &Path, file: &FileConfig) -> anyhow::Result<OperatorQuality> {
+    let options = AuditOptions {
+        gate: crate::dataset_cmd::gate_config(file)?,
+        ..AuditOptions::default()
+    };
+    let report = audit_dir(dir, &options, None, |_, _| {})
+        .with_context(|| format!("while auditing {}", dir.display()))?;
+    let operators = report
+        .operators
+        .iter()
+        .map(|o| OperatorQualityRow {
+            operator_id: o.operator_id.clone(),
+            episodes: o.episodes,
+            success_rate: o.success_rate,
+            quality_score: o.quality_score,
+            flags: report
+                .operator_flags
+                .iter()
+                .filter(|f| f.operator == o.operator_id)
+                .map(|f| f.reason.clone())
+                .collect(),
+        })
+        .collect();
+    Ok(OperatorQuality {
+        dataset: dir.to_owned(),
+        operators,
+    })
+}
+
+/// The quality table, under its heading.
+pub fn render_quality(q: &OperatorQuality) -> String {
+    let mut out = format!("\nOPERATOR QUALITY (dataset {})\n", q.dataset.display());
+    let mut t = Table::new(&[
+        ("operator", Align::Left),
+        ("episodes", Align::Right),
+        ("success", Align::Right),
+        ("quality", Align::Right),
+        ("flags", Align::Left),
+    ]);
+    for o in &q.operators {
+        t.row(vec![
+            o.operator_id.clone(),
+            o.episodes.to_string(),
+            o.success_rate
+                .map_or_else(|| DASH.into(), |r| format!("{:.0} %", 100.0 * r)),
+            o.quality_score
+                .map_or_else(|| DASH.into(), |s| format!("{s:.0}")),
+            if o.flags.is_empty() {
+                DASH.into()
+            } else {
+                o.flags.len().to_string()
+            },
+        ]);
+    }
+    t.write(&mut out);
+    for o in &q.operators {
+        for f in &o.flags {
+            let _ = writeln!(
+                out,
+                "  FLAG {}: {}",
+                printable(&o.operator_id),
+                printable(f)
+            );
+        }
+    }
+    out.push_str(
+        "  quality: the audit's 0–100 score (50 = on par with the other operators of the same tasks; \
+         `corral dataset audit` shows its parts)\n",
+    );
+    out
 }
 
 async fn fetch(bus_config: &BusConfig, wait: Duration) -> anyhow::Result<Status> {
@@ -281,6 +395,42 @@ mod tests {
     use corral_wire::coordinator_to_client::{OperatorStatus, PlanRowStatus, WorkerStatus};
 
     use super::*;
+
+    #[test]
+    fn the_quality_table_shows_scores_flags_and_dashes() {
+        let q = OperatorQuality {
+            dataset: PathBuf::from("data"),
+            operators: vec![
+                OperatorQualityRow {
+                    operator_id: "alice".into(),
+                    episodes: 12,
+                    success_rate: Some(0.75),
+                    quality_score: Some(61.4),
+                    flags: Vec::new(),
+                },
+                OperatorQualityRow {
+                    operator_id: "bob\x1b[31m".into(),
+                    episodes: 3,
+                    success_rate: None,
+                    quality_score: None,
+                    flags: vec!["relative_jerk 0.6 is 3.1× the others' 0.2".into()],
+                },
+            ],
+        };
+        let text = render_quality(&q);
+        assert!(text.contains("OPERATOR QUALITY (dataset data)"), "{text}");
+        let alice = text.lines().find(|l| l.contains("alice")).unwrap();
+        assert!(alice.contains("75 %") && alice.contains("61"), "{alice}");
+        let bob = text
+            .lines()
+            .find(|l| l.trim_start().starts_with("bob"))
+            .unwrap();
+        assert!(bob.contains('1') && bob.contains(DASH), "{bob}");
+        assert!(text.contains("FLAG bob"), "{text}");
+        assert!(text.contains("3.1× the others'"), "{text}");
+        // No escape sequence from an operator id reaches the terminal.
+        assert!(!text.contains('\x1b'), "{text:?}");
+    }
 
     fn status() -> Status {
         Status {

@@ -88,6 +88,43 @@ pub fn profile_for(i: usize) -> OperatorProfile {
     }
 }
 
+/// The profiles of `--profiles`: `PROFICIENCY[:STYLE]` each, the default spread when empty.
+/// Reaction delays are the default spread's (a little for everyone but the most skilled).
+pub fn parse_profiles(specs: &[String]) -> anyhow::Result<Vec<OperatorProfile>> {
+    if specs.is_empty() {
+        return Ok((0..3).map(profile_for).collect());
+    }
+    let mut out = Vec::with_capacity(specs.len());
+    for spec in specs {
+        let spec = spec.trim();
+        let (p, s) = spec.split_once(':').unwrap_or((spec, "nominal"));
+        let proficiency = Proficiency::ALL
+            .into_iter()
+            .find(|x| x.as_str() == p)
+            .with_context(|| {
+                format!("--profiles: unknown proficiency `{p}` in `{spec}` (worse, okay, better or expert)")
+            })?;
+        let style = Style::ALL
+            .into_iter()
+            .find(|x| x.as_str() == s)
+            .with_context(|| {
+                format!(
+                    "--profiles: unknown style `{s}` in `{spec}` (gentle, nominal or aggressive)"
+                )
+            })?;
+        out.push(OperatorProfile {
+            style,
+            proficiency,
+            reaction_delay: u32::from(!matches!(
+                proficiency,
+                Proficiency::Better | Proficiency::Expert
+            )),
+            recovery: false,
+        });
+    }
+    Ok(out)
+}
+
 /// The plan `up` collects: `operators × episodes` spread evenly over the tasks.
 ///
 /// Unlike a plan file, it counts every committed episode (successful or not: `PlanCount::Committed`)
@@ -129,6 +166,7 @@ pub async fn run(args: UpArgs) -> anyhow::Result<()> {
     }
     let names: Vec<String> = args.tasks.iter().chain(&args.task_list).cloned().collect();
     let tasks = task_mix(&names)?;
+    let profiles = parse_profiles(&args.profiles)?;
     let total = args.operators * args.episodes;
     let plan = plan_for(&tasks, total)?;
     let endpoint = match &args.listen {
@@ -175,12 +213,13 @@ pub async fn run(args: UpArgs) -> anyhow::Result<()> {
     // Embedded operators: a per-run token each, registered only as its salted hash.
     let mut operators = Vec::new();
     let mut entries = Vec::new();
+    let profile_of = |i: usize| profiles[i % profiles.len()];
     for i in 0..args.operators {
         let id = format!("op{}", i + 1);
         let token = random_token(i);
         // The registry's label is the profile's proficiency, so the dataset's tag says how the
         // operator actually drove.
-        let proficiency = profile_for(i as usize).proficiency.as_str();
+        let proficiency = profile_of(i as usize).proficiency.as_str();
         entries.push(OperatorEntry::with_token(&id, &token, proficiency)?);
         operators.push((id, token));
     }
@@ -210,7 +249,7 @@ pub async fn run(args: UpArgs) -> anyhow::Result<()> {
     for (i, (id, token)) in operators.iter().enumerate() {
         let mut cfg = BotConfig::new(id, token, client());
         cfg.episodes = Some(args.episodes);
-        cfg.profile = profile_for(i);
+        cfg.profile = profile_of(i);
         cfg.seed = i as u64 + 1;
         bots.push(tokio::spawn(corral_teleop::run_bot(
             cfg,
@@ -445,5 +484,23 @@ mod tests {
         assert_eq!(p[0].style, Style::Gentle);
         assert_eq!(p[1].style, Style::Aggressive);
         assert_eq!(profile_for(3), p[0]);
+        assert_eq!(parse_profiles(&[]).unwrap(), p);
+        let two = parse_profiles(&["better:gentle".into(), " okay ".into()]).unwrap();
+        assert_eq!(
+            (two[0].proficiency, two[0].style, two[0].reaction_delay),
+            (Proficiency::Better, Style::Gentle, 0)
+        );
+        assert_eq!(
+            (two[1].proficiency, two[1].style, two[1].reaction_delay),
+            (Proficiency::Okay, Style::Nominal, 1)
+        );
+        let err = parse_profiles(&["great:gentle".into()])
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("unknown proficiency `great`"), "{err}");
+        let err = parse_profiles(&["better:wild".into()])
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("unknown style `wild`"), "{err}");
     }
 }

@@ -2,20 +2,28 @@
 //! is lopsided.
 //!
 //! A dataset collected from many operators is only as diverse as its operators: one person's
-//! habits dominating a task, a few episodes from a stalled worker or a wildly different
-//! operator, or a plan line that is short of people are all invisible in `dataset info`. The
-//! audit reads every episode once and computes, per operator and per task × embodiment:
+//! habits dominating a task, an operator far rougher than the others, a few episodes from a
+//! stalled worker, or a plan line that is short of people are all invisible in `dataset info`.
+//! The audit reads every episode once and computes, per operator and per task × embodiment:
 //!
 //! * success rates with Wilson 95 % intervals (honest for the small counts of one operator);
-//! * episode length, **action magnitude** (mean |a| per dimension, divided by the action space's
-//!   bound `max(|low|, |high|)`) and **jerk** (mean |Δ²a| per control step², divided by the
-//!   dimension's range `high − low`), so that robots with different units compare;
+//! * episode length and duration, **action magnitude** (mean |a| per dimension, divided by the
+//!   action space's bound `max(|low|, |high|)`), **jerk** (mean |Δ²a| per control step², divided
+//!   by the dimension's range `high − low`), so that robots with different units compare, the
+//!   **clip rate** (commanded steps outside the bounds) and the **idle share** (steps
+//!   commanding no motion);
 //! * achieved control rate from the worker's wall clock (not for lockstep episodes) and the
 //!   operator → worker latency (`worker_received_ns − operator_sent_ns`, once per distinct
 //!   action; the two clocks belong to different machines, so offsets show up here too);
-//! * style-bias flags (one operator above a share, or a single operator, per task × embodiment),
-//!   outlier episodes (robust z-scores from median and MAD within each task × embodiment) and,
-//!   given a plan, how far each plan line is.
+//! * style-bias flags (one operator above a share, or a single operator, per task × embodiment)
+//!   and, given a plan, how far each plan line is;
+//! * **operator flags** (quality: jerk, clip rate or idle share far above the other operators of
+//!   the same task × embodiment, or a success rate far below theirs), **style profiles**
+//!   (magnitude and speed against the others: never a flag) and a 0–100 **quality score** per
+//!   operator ([`quality_scores`]); the rules are leave-one-operator-out comparisons with floored
+//!   spreads (`judged.rs`, `docs/audit.md`);
+//! * outlier episodes: far from their task × embodiment's median both in floored spreads and as
+//!   a ratio ([`floored_spread`], [`AuditOptions::outlier_ratio`]).
 //!
 //! Everything but [`audit_dir`] is pure: [`EpisodeMetrics::from_record`] turns one episode into
 //! numbers and [`audit`] turns those into an [`AuditReport`], which prints as aligned text
@@ -23,15 +31,18 @@
 //! plots ([`render_html`]).
 //!
 //! ```
-//! use corral_dataset::audit::{wilson_interval, robust_z_scores};
+//! use corral_dataset::audit::{floored_spread, robust_z_scores, wilson_interval};
 //!
 //! let ci = wilson_interval(8, 10).unwrap();
 //! assert!((ci.low - 0.4902).abs() < 1e-4 && (ci.high - 0.9433).abs() < 1e-4);
 //! let z = robust_z_scores(&[20.0, 21.0, 22.0, 19.0, 20.0, 200.0]);
 //! assert!(z[5] > 3.5 && z[..5].iter().all(|z| z.abs() < 3.5));
+//! // Four identical values: the MAD is 0, the floors (10 % of the reference, 0.5) hold.
+//! assert_eq!(floored_spread(&[10.0, 10.0, 10.0, 10.0, 13.6], 10.0, 0.1, 0.5), 1.0);
 //! ```
 
 mod html;
+mod judged;
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt;
@@ -43,6 +54,10 @@ use corral_wire::worker_to_archiver::EpisodeRecord;
 use serde::Serialize;
 
 pub use html::render_html;
+pub use judged::{
+    Comparison, OperatorFlag, OperatorQuality, QualityComponents, StyleProfile, is_judged,
+    quality_scores,
+};
 
 use crate::validate::{Duplicates, GateConfig};
 use crate::{DatasetError, DatasetReader};
@@ -58,17 +73,44 @@ const MAD_Z: f64 = 0.6745;
 /// mean absolute deviation)`.
 const MEAN_AD_Z: f64 = 1.253_314;
 
-/// Tunable thresholds of an audit.
+/// Tunable thresholds of an audit. Every default is stated with its field; `docs/audit.md`
+/// explains the rules they feed.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct AuditOptions {
     /// A task × embodiment is flagged when one operator's share of its episodes exceeds this, in
     /// (0, 1]. A plan line's own `max_share` replaces it for that line when a plan is given.
+    /// Default 0.5.
     pub max_share: f64,
-    /// Episodes whose robust z-score exceeds this in absolute value are outliers.
+    /// An episode is an outlier when its floored z-score `(x − median) / spread` (see
+    /// [`floored_spread`]) exceeds this in absolute value … Default 3.5.
     pub outlier_z: f64,
+    /// … and its value is at least this many times the median of its task × embodiment, or at
+    /// most its inverse. Default 3.
+    pub outlier_ratio: f64,
     /// Fewest episodes (with a value for the metric) a task × embodiment needs before outliers
-    /// are looked for in it.
+    /// are looked for in it. Default 5.
     pub outlier_min_episodes: usize,
+    /// An operator is judged on a metric in a task × embodiment only with at least this many of
+    /// its own episodes there (with a value for the metric). Default 3.
+    pub operator_min_episodes: usize,
+    /// … and at least this many episodes of the other operators there (one other operator is
+    /// enough). Default 3.
+    pub others_min_episodes: usize,
+    /// A quality metric where higher is worse (jerk, clip rate, idle share) is flagged when the
+    /// operator's median is at least this many times the others' reference … Default 2.
+    pub flag_ratio: f64,
+    /// … and at least this many spreads above it (the standardized difference). Default 3.
+    pub flag_z: f64,
+    /// Relative floor of every spread, as a share of |reference|: near-identical episodes
+    /// cannot shrink a spread below it. Default 0.1.
+    pub spread_relative_floor: f64,
+    /// Absolute floor of every spread, per metric.
+    pub spread_floors: SpreadFloors,
+    /// A style comparison is labelled (gentle / aggressive, faster / slower) when its ratio is
+    /// at least this or at most its inverse. Labels are a profile, never a flag. Default 1.5.
+    pub style_ratio: f64,
+    /// Weights of the operator quality score's components.
+    pub quality_weights: QualityWeights,
     /// The validation gate the audit re-runs on every episode.
     pub gate: GateConfig,
 }
@@ -78,8 +120,81 @@ impl Default for AuditOptions {
         AuditOptions {
             max_share: 0.5,
             outlier_z: 3.5,
+            outlier_ratio: 3.0,
             outlier_min_episodes: 5,
+            operator_min_episodes: 3,
+            others_min_episodes: 3,
+            flag_ratio: 2.0,
+            flag_z: 3.0,
+            spread_relative_floor: 0.1,
+            spread_floors: SpreadFloors::default(),
+            style_ratio: 1.5,
+            quality_weights: QualityWeights::default(),
             gate: GateConfig::default(),
+        }
+    }
+}
+
+/// Absolute floors of the spreads, in each metric's unit: the smallest difference that is
+/// worth a spread whatever the data say. They also smooth the quality score's ratios (see
+/// [`quality_scores`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SpreadFloors {
+    /// Episode length, steps. Default 5.
+    pub length: f64,
+    /// Action magnitude (dimensionless, 1 = at the bound). Default 0.01.
+    pub action_magnitude: f64,
+    /// Jerk (dimensionless per step²; smooth driving is around 1e-3). Default 1e-4.
+    pub jerk: f64,
+    /// Relative jerk (jerk per unit of action magnitude; scripted operators drive at about
+    /// 0.15–0.25). Default 0.01.
+    pub relative_jerk: f64,
+    /// Clip rate, share of commanded steps. Default 0.02.
+    pub clip_rate: f64,
+    /// Idle share, share of steps. Default 0.02.
+    pub idle_share: f64,
+    /// Time to success, seconds. Default 0.5.
+    pub time_to_success_s: f64,
+}
+
+impl Default for SpreadFloors {
+    fn default() -> Self {
+        SpreadFloors {
+            length: 5.0,
+            action_magnitude: 0.01,
+            jerk: 1e-4,
+            relative_jerk: 0.01,
+            clip_rate: 0.02,
+            idle_share: 0.02,
+            time_to_success_s: 0.5,
+        }
+    }
+}
+
+/// Weights of the operator quality score's components (any non-negative numbers; a component
+/// without data drops out and the others are renormalised).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct QualityWeights {
+    /// Success rate. Default 0.35.
+    pub success_rate: f64,
+    /// Time to success. Default 0.15.
+    pub time_to_success: f64,
+    /// Smoothness (jerk). Default 0.2.
+    pub jerk: f64,
+    /// Clip rate. Default 0.15.
+    pub clip_rate: f64,
+    /// Idle share. Default 0.15.
+    pub idle_share: f64,
+}
+
+impl Default for QualityWeights {
+    fn default() -> Self {
+        QualityWeights {
+            success_rate: 0.35,
+            time_to_success: 0.15,
+            jerk: 0.2,
+            clip_rate: 0.15,
+            idle_share: 0.15,
         }
     }
 }
@@ -154,6 +269,21 @@ pub struct EpisodeMetrics {
     /// per control step² (dimensionless); `None` without three consecutive commanded actions.
     /// Discrete actions use the choice index over `n − 1`.
     pub jerk: Option<f64>,
+    /// Share of the commanded steps (continuous actions of the space's kind and size) with a
+    /// finite value outside the action space's bounds, which the worker clipped: the gate's
+    /// `commands_clipped` count, as a share in [0, 1]. `None` without such steps (discrete
+    /// actions are never clipped).
+    pub clip_rate: Option<f64>,
+    /// Share of the steps, in [0, 1], on which the operator commanded no motion: no command had
+    /// arrived yet, or every dimension was idle — a rate-like dimension (efforts, end-effector
+    /// translation and rotation) within [`IDLE_TOLERANCE`] of its bound from zero, a hold-like
+    /// one (joint positions, gripper) within [`IDLE_TOLERANCE`] of its range from the previous
+    /// command. Discrete actions have no neutral choice: only steps without a command count.
+    /// `None` for an episode without steps.
+    pub idle_share: Option<f64>,
+    /// Duration, seconds of simulated time (`length / control_rate_hz`); `None` when the rate
+    /// is not positive.
+    pub duration_s: Option<f64>,
     /// Steps per second of worker wall clock, `(length − 1) / (last − first worker_wall_ns)`,
     /// Hz; `None` for lockstep episodes and episodes shorter than two steps.
     pub achieved_rate_hz: Option<f64>,
@@ -174,6 +304,10 @@ pub struct EpisodeMetrics {
     pub stored_reasons: Option<Vec<String>>,
 }
 
+/// A dimension is idle within this share of its bound (rate-like: from zero) or of its range
+/// (hold-like: from the previous command); see [`EpisodeMetrics::idle_share`].
+pub const IDLE_TOLERANCE: f64 = 0.01;
+
 /// Per-dimension normalisers of an action space.
 #[derive(Debug, Clone, Copy)]
 struct Dim {
@@ -181,23 +315,66 @@ struct Dim {
     scale: Option<f64>,
     /// Divisor of |Δ²a| for the jerk, `high − low`; `None` if unbounded or zero.
     range: Option<f64>,
+    /// A hold-like dimension (a position target: holding it still is idle) rather than a
+    /// rate-like one (an effort or a velocity: zero is idle).
+    hold: bool,
+}
+
+impl Dim {
+    /// Whether `v` commands no motion on this dimension, `previous` being the last command.
+    fn idle(&self, v: f64, previous: Option<f64>) -> bool {
+        if self.hold {
+            let Some(p) = previous else { return false };
+            return (v - p).abs() <= self.range.map_or(0.0, |r| IDLE_TOLERANCE * r);
+        }
+        v.abs() <= self.scale.map_or(0.0, |s| IDLE_TOLERANCE * s)
+    }
 }
 
 fn dims_of(space: &ActionSpace) -> Vec<Dim> {
     if let ActionKind::Discrete { n } = space.kind {
         let range = (n >= 2).then(|| f64::from(n - 1));
-        return vec![Dim { scale: None, range }];
+        return vec![Dim {
+            scale: None,
+            range,
+            hold: false,
+        }];
     }
     let positive = |v: f64| (v.is_finite() && v > 0.0).then_some(v);
     space
         .low
         .iter()
         .zip(&space.high)
-        .map(|(&low, &high)| Dim {
+        .enumerate()
+        .map(|(d, (&low, &high))| Dim {
             scale: positive(low.abs().max(high.abs())),
             range: positive(high - low),
+            // An end-effector delta's seventh value is the gripper's closure, a position.
+            hold: match space.kind {
+                ActionKind::JointPositions | ActionKind::Gripper => true,
+                ActionKind::EndEffectorDelta => d >= 6,
+                ActionKind::JointEfforts | ActionKind::Discrete { .. } => false,
+            },
         })
         .collect()
+}
+
+/// Whether a command is of the space's kind and size, the gate's notion of a commanded step
+/// for the clip rate (continuous actions only; values may be non-finite).
+fn commanded_continuous(space: &ActionSpace, action: &ActionPayload) -> Option<Vec<f64>> {
+    let same_kind = matches!(
+        (space.kind, action),
+        (ActionKind::JointEfforts, ActionPayload::JointEfforts(_))
+            | (ActionKind::JointPositions, ActionPayload::JointPositions(_))
+            | (
+                ActionKind::EndEffectorDelta,
+                ActionPayload::EndEffectorDelta { .. }
+            )
+            | (ActionKind::Gripper, ActionPayload::Gripper(_))
+    );
+    let values = action.values();
+    (same_kind && values.len() == space.low.len() && space.low.len() == space.high.len())
+        .then_some(values)
 }
 
 /// The commanded action as one value per dimension of `space`, or `None` when its kind or size
@@ -248,15 +425,40 @@ impl EpisodeMetrics {
         let mut history: Vec<Vec<f64>> = Vec::with_capacity(3);
         let mut latencies = Vec::new();
         let mut last_action_times = None;
+        let (mut commanded, mut clipped, mut idle) = (0u64, 0u64, 0u64);
+        // The previous commanded action's values, for hold-like idle dimensions.
+        let mut previous: Option<Vec<f64>> = None;
         for step in &record.steps {
-            let values = step
-                .action_commanded
-                .as_ref()
-                .and_then(|a| action_values(&meta.action_space, a));
-            let Some(values) = values else {
+            let space = &meta.action_space;
+            let Some(action) = &step.action_commanded else {
+                // Nothing arrived yet: the worker holds the neutral action.
+                idle += 1;
                 history.clear();
                 continue;
             };
+            if let Some(raw) = commanded_continuous(space, action) {
+                commanded += 1;
+                let outside = raw
+                    .iter()
+                    .zip(space.low.iter().zip(&space.high))
+                    .any(|(&v, (&low, &high))| v.is_finite() && !(low..=high).contains(&v));
+                clipped += u64::from(outside);
+            }
+            let values = action_values(space, action);
+            let Some(values) = values else {
+                history.clear();
+                previous = None;
+                continue;
+            };
+            if !matches!(space.kind, ActionKind::Discrete { .. })
+                && dims
+                    .iter()
+                    .enumerate()
+                    .all(|(d, dim)| dim.idle(values[d], previous.as_ref().map(|p| p[d])))
+            {
+                idle += 1;
+            }
+            previous = Some(values.clone());
             for (dim, v) in dims.iter().zip(&values) {
                 if let Some(scale) = dim.scale {
                     magnitude.add(v.abs() / scale);
@@ -311,6 +513,10 @@ impl EpisodeMetrics {
             length: meta.length,
             action_magnitude: magnitude.get(),
             jerk: jerk.get(),
+            clip_rate: (commanded > 0).then(|| share(clipped, commanded)),
+            idle_share: (!record.steps.is_empty()).then(|| share(idle, record.steps.len() as u64)),
+            duration_s: (meta.control_rate_hz.is_finite() && meta.control_rate_hz > 0.0)
+                .then(|| f64::from(meta.length) / meta.control_rate_hz),
             achieved_rate_hz,
             control_rate_hz: meta.control_rate_hz,
             lockstep: meta.lockstep,
@@ -344,6 +550,16 @@ pub struct OperatorRow {
     pub action_magnitude: Option<f64>,
     /// Mean over episodes of [`EpisodeMetrics::jerk`] (dimensionless, per step²).
     pub jerk: Option<f64>,
+    /// Mean over episodes of [`EpisodeMetrics::clip_rate`], in [0, 1].
+    pub clip_rate: Option<f64>,
+    /// Mean over episodes of [`EpisodeMetrics::idle_share`], in [0, 1].
+    pub idle_share: Option<f64>,
+    /// Quality score, 0–100 (50 = on par with the other operators of the same tasks); `None`
+    /// when the operator never shared a task × embodiment with another operator. See
+    /// [`quality_scores`].
+    pub quality_score: Option<f64>,
+    /// The score's components, each 0–100.
+    pub quality_components: QualityComponents,
     /// Mean achieved control rate of the non-lockstep episodes, Hz.
     pub achieved_rate_hz: Option<f64>,
     /// Mean nominal control rate of those same episodes, Hz.
@@ -414,42 +630,161 @@ pub struct BiasFlag {
     pub episodes: u64,
 }
 
-/// A metric that outliers are looked for in.
+/// A number the audit compares: per episode (all but [`Metric::SuccessRate`]) or per set of
+/// episodes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Metric {
-    /// Episode length, steps.
+    /// Episode length, steps (episode outliers only).
     Length,
-    /// [`EpisodeMetrics::action_magnitude`].
+    /// [`EpisodeMetrics::action_magnitude`] (style).
     ActionMagnitude,
-    /// [`EpisodeMetrics::jerk`].
+    /// [`EpisodeMetrics::jerk`] (descriptive: an aggressive operator's commands change harder,
+    /// and so have more jerk, without being any less smooth).
     Jerk,
+    /// [`EpisodeMetrics::jerk`] per unit of [`EpisodeMetrics::action_magnitude`]: how rough the
+    /// commands are for how hard they are (quality, higher is worse). Jerk alone grows with
+    /// style (on the arms an aggressive scripted operator has about 3× a gentle one's jerk at
+    /// about the same relative jerk); noise and tremor raise both.
+    RelativeJerk,
+    /// [`EpisodeMetrics::clip_rate`] (quality, higher is worse).
+    ClipRate,
+    /// [`EpisodeMetrics::idle_share`] (quality, higher is worse).
+    IdleShare,
+    /// [`EpisodeMetrics::duration_s`] of the successful episodes (success not contradicted by
+    /// the gate), seconds (style: speed; a component of the quality score).
+    TimeToSuccess,
+    /// Share of successful episodes (quality, lower is worse); episodes whose success the
+    /// current gate contradicts (`success_contradicted`) are left out.
+    SuccessRate,
+}
+
+/// What a metric says about an operator.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MetricRole {
+    /// A defect when far worse than the other operators: can raise an [`OperatorFlag`].
+    Quality,
+    /// A way of driving, neither right nor wrong: part of a [`StyleProfile`], never a flag.
+    Style,
+    /// Only describes episodes (length: the episode outliers).
+    Descriptive,
 }
 
 impl Metric {
     /// Every metric, in table order.
-    pub const ALL: [Metric; 3] = [Metric::Length, Metric::ActionMagnitude, Metric::Jerk];
+    pub const ALL: [Metric; 8] = [
+        Metric::Length,
+        Metric::ActionMagnitude,
+        Metric::Jerk,
+        Metric::RelativeJerk,
+        Metric::ClipRate,
+        Metric::IdleShare,
+        Metric::TimeToSuccess,
+        Metric::SuccessRate,
+    ];
 
-    /// Name as printed.
+    /// The metrics episode outliers are looked for in: what can make one episode unusable
+    /// (style metrics are left to the operator's style profile).
+    pub const OUTLIER: [Metric; 4] = [
+        Metric::Length,
+        Metric::RelativeJerk,
+        Metric::ClipRate,
+        Metric::IdleShare,
+    ];
+
+    /// The quality metrics operators are flagged on.
+    pub const QUALITY: [Metric; 4] = [
+        Metric::RelativeJerk,
+        Metric::ClipRate,
+        Metric::IdleShare,
+        Metric::SuccessRate,
+    ];
+
+    /// The style metrics of a [`StyleProfile`].
+    pub const STYLE: [Metric; 2] = [Metric::ActionMagnitude, Metric::TimeToSuccess];
+
+    /// Name as printed (and in JSON).
     pub fn name(self) -> &'static str {
         match self {
             Metric::Length => "length",
             Metric::ActionMagnitude => "action_magnitude",
             Metric::Jerk => "jerk",
+            Metric::RelativeJerk => "relative_jerk",
+            Metric::ClipRate => "clip_rate",
+            Metric::IdleShare => "idle_share",
+            Metric::TimeToSuccess => "time_to_success",
+            Metric::SuccessRate => "success_rate",
         }
     }
 
-    /// The metric's value for an episode.
+    /// Quality, style or descriptive.
+    pub fn role(self) -> MetricRole {
+        match self {
+            Metric::RelativeJerk | Metric::ClipRate | Metric::IdleShare | Metric::SuccessRate => {
+                MetricRole::Quality
+            }
+            Metric::ActionMagnitude | Metric::TimeToSuccess => MetricRole::Style,
+            Metric::Length | Metric::Jerk => MetricRole::Descriptive,
+        }
+    }
+
+    /// The metric's value for an episode (success rate: 1 for a success, 0 otherwise).
     pub fn of(self, e: &EpisodeMetrics) -> Option<f64> {
         match self {
             Metric::Length => Some(f64::from(e.length)),
             Metric::ActionMagnitude => e.action_magnitude,
             Metric::Jerk => e.jerk,
+            Metric::RelativeJerk => match (e.jerk, e.action_magnitude) {
+                (Some(j), Some(m)) if m > 1e-9 => Some(j / m),
+                _ => None,
+            },
+            Metric::ClipRate => e.clip_rate,
+            Metric::IdleShare => e.idle_share,
+            Metric::TimeToSuccess => e.duration_s.filter(|_| e.success && success_trusted(e)),
+            Metric::SuccessRate => success_trusted(e).then_some(if e.success { 1.0 } else { 0.0 }),
+        }
+    }
+
+    /// The metric's absolute spread floor (success rate has none: it is judged by intervals).
+    pub fn floor(self, floors: &SpreadFloors) -> f64 {
+        match self {
+            Metric::Length => floors.length,
+            Metric::ActionMagnitude => floors.action_magnitude,
+            Metric::Jerk => floors.jerk,
+            Metric::RelativeJerk => floors.relative_jerk,
+            Metric::ClipRate => floors.clip_rate,
+            Metric::IdleShare => floors.idle_share,
+            Metric::TimeToSuccess => floors.time_to_success_s,
+            Metric::SuccessRate => 0.0,
+        }
+    }
+
+    /// Digits after the decimal point in text output.
+    pub(crate) fn decimals(self) -> usize {
+        match self {
+            Metric::Length => 0,
+            Metric::TimeToSuccess => 2,
+            Metric::ActionMagnitude
+            | Metric::RelativeJerk
+            | Metric::ClipRate
+            | Metric::IdleShare => 3,
+            Metric::SuccessRate => 2,
+            Metric::Jerk => 5,
         }
     }
 }
 
-/// An outlier episode.
+/// Whether an episode's success tag can be believed: the current gate (when known) does not
+/// find it `success_contradicted` by the outcome or the recorded state.
+fn success_trusted(e: &EpisodeMetrics) -> bool {
+    !e.quarantine_reasons.as_ref().is_some_and(|reasons| {
+        crate::validate::defect_codes(reasons)
+            .contains(&crate::validate::Defect::SuccessContradicted.code())
+    })
+}
+
+/// An outlier episode: far from its task × embodiment's median both in spreads and as a ratio.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Outlier {
     /// Episode id.
@@ -466,7 +801,11 @@ pub struct Outlier {
     pub value: f64,
     /// Median of the metric over the task × embodiment.
     pub median: f64,
-    /// Robust z-score.
+    /// The floored spread `z` is measured in ([`floored_spread`]).
+    pub spread: f64,
+    /// `value / median`; `None` when the median is 0.
+    pub ratio: Option<f64>,
+    /// Floored z-score `(value − median) / spread`.
     pub z: f64,
 }
 
@@ -562,6 +901,12 @@ pub struct AuditReport {
     pub bias_flags: Vec<BiasFlag>,
     /// Outlier episodes, largest |z| first.
     pub outliers: Vec<Outlier>,
+    /// Quality flags: operators far worse than the other operators of the same task ×
+    /// embodiment, by operator, task, embodiment and metric.
+    pub operator_flags: Vec<OperatorFlag>,
+    /// How each operator drives relative to the others of each task × embodiment it shares
+    /// with them (never a flag), by operator, task and embodiment.
+    pub style_profiles: Vec<StyleProfile>,
     /// Plan completion, when a plan was given.
     pub plan: Option<PlanReport>,
     /// Validation and quarantine.
@@ -642,6 +987,27 @@ pub fn robust_z_scores(values: &[f64]) -> Vec<f64> {
             .collect(),
         _ => vec![0.0; values.len()],
     }
+}
+
+/// The spread that z-scores and standardized differences are measured in: `max(1.4826 · MAD of
+/// values, relative_floor · |reference|, absolute_floor)`, so that near-identical values (or
+/// duplicates) cannot shrink it towards zero. `1.4826 · MAD` estimates the standard deviation of
+/// normal data.
+pub fn floored_spread(
+    values: &[f64],
+    reference: f64,
+    relative_floor: f64,
+    absolute_floor: f64,
+) -> f64 {
+    let mad = median(values)
+        .map(|centre| {
+            let deviations: Vec<f64> = values.iter().map(|v| (v - centre).abs()).collect();
+            median(&deviations).unwrap_or(0.0)
+        })
+        .unwrap_or(0.0);
+    (mad / MAD_Z)
+        .max(relative_floor * reference.abs())
+        .max(absolute_floor)
 }
 
 fn mean_std(values: &[f64]) -> (Option<f64>, Option<f64>) {
@@ -729,6 +1095,10 @@ fn operator_row(operator_id: &str, episodes: &[&EpisodeMetrics]) -> OperatorRow 
         length_std,
         action_magnitude: mean_of(episodes.iter().filter_map(|e| e.action_magnitude)),
         jerk: mean_of(episodes.iter().filter_map(|e| e.jerk)),
+        clip_rate: mean_of(episodes.iter().filter_map(|e| e.clip_rate)),
+        idle_share: mean_of(episodes.iter().filter_map(|e| e.idle_share)),
+        quality_score: None,
+        quality_components: QualityComponents::default(),
         achieved_rate_hz: mean_of(clocked.iter().filter_map(|e| e.achieved_rate_hz)),
         nominal_rate_hz: mean_of(clocked.iter().map(|e| e.control_rate_hz)),
         lockstep_episodes: episodes.iter().filter(|e| e.lockstep).count() as u64,
@@ -770,7 +1140,7 @@ pub fn audit(
             .or_default()
             .push(e);
     }
-    let operators = by_operator
+    let operators: Vec<OperatorRow> = by_operator
         .iter()
         .map(|(op, list)| operator_row(op, list))
         .collect();
@@ -814,9 +1184,10 @@ pub fn audit(
                 episodes: n,
             });
         }
-        for metric in Metric::ALL {
+        for metric in Metric::OUTLIER {
             let valued: Vec<(&EpisodeMetrics, f64)> = list
                 .iter()
+                .filter(|e| judged::is_judged(e))
                 .filter_map(|e| Some((*e, metric.of(e)?)))
                 .collect();
             if valued.len() < options.outlier_min_episodes.max(1) {
@@ -824,8 +1195,24 @@ pub fn audit(
             }
             let values: Vec<f64> = valued.iter().map(|(_, v)| *v).collect();
             let centre = median(&values).unwrap_or(0.0);
-            for ((e, value), z) in valued.iter().zip(robust_z_scores(&values)) {
-                if z.abs() > options.outlier_z {
+            let spread = floored_spread(
+                &values,
+                centre,
+                options.spread_relative_floor,
+                metric.floor(&options.spread_floors),
+            );
+            for (e, value) in &valued {
+                let z = if spread > 0.0 {
+                    (value - centre) / spread
+                } else {
+                    0.0
+                };
+                let ratio = (centre > 0.0).then(|| value / centre);
+                let far = match ratio {
+                    Some(r) => r >= options.outlier_ratio || r * options.outlier_ratio <= 1.0,
+                    None => *value > 0.0,
+                };
+                if z.abs() > options.outlier_z && far {
                     outliers.push(Outlier {
                         episode_id: e.episode_id.clone(),
                         operator_id: e.operator_id.clone(),
@@ -834,6 +1221,8 @@ pub fn audit(
                         metric,
                         value: *value,
                         median: centre,
+                        spread,
+                        ratio,
                         z,
                     });
                 }
@@ -857,6 +1246,15 @@ pub fn audit(
             .then_with(|| a.episode_id.cmp(&b.episode_id))
     });
 
+    let judgement = judged::judge(&episodes, options);
+    let mut operators = operators;
+    for row in &mut operators {
+        if let Some(q) = judgement.quality.get(&row.operator_id) {
+            row.quality_score = q.score;
+            row.quality_components = q.components;
+        }
+    }
+
     let plan = plan.map(|p| plan_report(p, &by_group));
     let validation = validation_summary(&episodes);
     AuditReport {
@@ -868,6 +1266,8 @@ pub fn audit(
         groups,
         bias_flags,
         outliers,
+        operator_flags: judgement.flags,
+        style_profiles: judgement.styles,
         plan,
         validation,
         unreadable: Vec::new(),
@@ -1003,6 +1403,7 @@ pub fn audit_dir(
                 let gate = crate::verdicts::judge_episode(
                     &record,
                     reader.raw_tags(id),
+                    reader.joint_limits(&record.meta),
                     &options.gate,
                     &mut duplicates,
                 );
@@ -1111,6 +1512,9 @@ impl AuditReport {
             format!("{} ± {}", num(o.length_mean, 1), num(o.length_std, 1)),
             num(o.action_magnitude, 3),
             num(o.jerk, 4),
+            num(o.clip_rate.map(|v| v * 100.0), 1),
+            num(o.idle_share.map(|v| v * 100.0), 1),
+            num(o.quality_score, 0),
             rate,
             format!(
                 "{} / {}",
@@ -1122,7 +1526,7 @@ impl AuditReport {
         ]
     }
 
-    pub(crate) const OPERATOR_HEADERS: [&'static str; 11] = [
+    pub(crate) const OPERATOR_HEADERS: [&'static str; 14] = [
         "operator",
         "proficiency",
         "episodes",
@@ -1130,6 +1534,9 @@ impl AuditReport {
         "length mean ± std",
         "|a| norm",
         "jerk norm",
+        "clip %",
+        "idle %",
+        "quality",
         "rate Hz (achieved/nominal)",
         "latency p50/p99 ms",
         "embodiments",
@@ -1175,7 +1582,7 @@ impl AuditReport {
     }
 
     pub(crate) fn outlier_cells(o: &Outlier) -> Vec<String> {
-        let decimals = if o.metric == Metric::Length { 0 } else { 4 };
+        let decimals = o.metric.decimals();
         vec![
             o.episode_id.clone(),
             o.operator_id.clone(),
@@ -1183,18 +1590,60 @@ impl AuditReport {
             o.metric.name().to_owned(),
             num(Some(o.value), decimals),
             num(Some(o.median), decimals),
+            o.ratio
+                .map_or_else(|| "n/a".to_owned(), |r| format!("{r:.2}")),
             format!("{:.1}", o.z),
         ]
     }
 
-    pub(crate) const OUTLIER_HEADERS: [&'static str; 7] = [
+    pub(crate) const OUTLIER_HEADERS: [&'static str; 8] = [
         "episode",
         "operator",
         "task/embodiment",
         "metric",
         "value",
         "median",
+        "ratio",
         "z",
+    ];
+
+    pub(crate) fn flag_text(flag: &OperatorFlag) -> String {
+        format!(
+            "{} on {}/{}: {}",
+            flag.operator, flag.task, flag.embodiment, flag.reason
+        )
+    }
+
+    pub(crate) fn style_cells(p: &StyleProfile) -> Vec<String> {
+        let side = |c: &Option<Comparison>| match c {
+            Some(c) => format!(
+                "{} ({}/{})",
+                c.ratio
+                    .map_or_else(|| "n/a".to_owned(), |r| format!("{r:.2}×")),
+                c.n_operator,
+                c.n_others
+            ),
+            None => "n/a".to_owned(),
+        };
+        vec![
+            p.operator.clone(),
+            format!("{}/{}", p.task, p.embodiment),
+            side(&p.action_magnitude),
+            side(&p.time_to_success),
+            if p.labels.is_empty() {
+                "-".to_owned()
+            } else {
+                p.labels.join(", ")
+            },
+        ]
+    }
+
+    pub(crate) const STYLE_HEADERS: [&'static str; 5] = [
+        "operator",
+        "task/embodiment",
+        "|a| vs others (n/n)",
+        "time to success vs others (n/n)",
+        "style",
     ];
 
     pub(crate) fn plan_cells(p: &PlanProgress) -> Vec<String> {
@@ -1249,8 +1698,10 @@ impl fmt::Display for AuditReport {
         writeln!(
             f,
             "  |a| and jerk are normalised by the action space's bounds (1 = at the bound; jerk \
-             per step²). Latency compares the operator's and the worker's clocks, which may \
-             belong to different machines: offsets between them show up as latency."
+             per step²). clip %: commanded steps outside the bounds; idle %: steps commanding no \
+             motion. quality: 0–100, 50 = on par with the other operators of the same tasks. \
+             Latency compares the operator's and the worker's clocks, which may belong to \
+             different machines: offsets between them show up as latency."
         )?;
 
         writeln!(f, "\nTask × embodiment")?;
@@ -1271,8 +1722,33 @@ impl fmt::Display for AuditReport {
 
         writeln!(
             f,
-            "\nOutlier episodes (robust |z| > {} within a task × embodiment)",
-            self.options.outlier_z
+            "\nOperator flags (quality: far worse than the other operators of the same task × \
+             embodiment)"
+        )?;
+        if self.operator_flags.is_empty() {
+            writeln!(f, "  none")?;
+        }
+        for flag in &self.operator_flags {
+            writeln!(f, "  FLAG {}", Self::flag_text(flag))?;
+        }
+
+        writeln!(
+            f,
+            "\nStyle profiles (how each operator drives against the others; never a flag)"
+        )?;
+        if self.style_profiles.is_empty() {
+            writeln!(f, "  none (no task × embodiment shared by two operators)")?;
+        } else {
+            let rows: Vec<Vec<String>> =
+                self.style_profiles.iter().map(Self::style_cells).collect();
+            table(f, &Self::STYLE_HEADERS, &rows)?;
+        }
+
+        writeln!(
+            f,
+            "\nOutlier episodes (floored |z| > {} and at least {}× from the median of their \
+             task × embodiment)",
+            self.options.outlier_z, self.options.outlier_ratio
         )?;
         if self.outliers.is_empty() {
             writeln!(f, "  none")?;

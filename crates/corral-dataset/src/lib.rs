@@ -115,6 +115,7 @@ mod reader;
 pub mod recover;
 mod shard;
 pub mod stats;
+mod success;
 pub mod validate;
 pub mod verdicts;
 mod writer;

@@ -3,6 +3,7 @@
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::fs;
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 
 use corral_wire::record::{CameraImage, EpisodeMeta, Step};
 use corral_wire::worker_to_archiver::EpisodeRecord;
@@ -19,6 +20,7 @@ use crate::layout::{
 use crate::manifest::{Manifest, shard_files_in};
 use crate::shard::{self, ScannedShard};
 use crate::stats::EpisodeStats;
+use crate::validate::JointLimits;
 use crate::writer::Validation;
 
 /// One committed episode as its metadata record describes it (nothing decoded but the tags).
@@ -52,7 +54,11 @@ pub struct DatasetReader {
     episodes: Vec<EpisodeMeta>,
     /// Episode id → (index into `shards`, index into that shard's episodes).
     index: HashMap<String, (usize, usize)>,
+    /// Joint limits parsed from a shard's URDF, per (shard, embodiment, joint names).
+    limits: Mutex<LimitsCache>,
 }
+
+type LimitsCache = HashMap<(usize, String, Vec<String>), Result<JointLimits, String>>;
 
 impl DatasetReader {
     /// Opens a dataset directory or a single shard file.
@@ -151,7 +157,24 @@ impl DatasetReader {
             shards,
             episodes,
             index,
+            limits: Mutex::default(),
         })
+    }
+
+    /// The joint limits of `meta`'s embodiment, in its `joint_names` order, from the URDF the
+    /// episode's shard stores: `None` when the shard has no URDF for it (an embodiment the
+    /// archiver did not know), an error when that URDF does not give them.
+    pub fn joint_limits(&self, meta: &EpisodeMeta) -> Option<Result<JointLimits, String>> {
+        let &(s, _) = self.index.get(&meta.episode_id)?;
+        let urdf = self.shards[s].urdfs.get(&meta.embodiment)?;
+        let key = (s, meta.embodiment.clone(), meta.joint_names.clone());
+        let mut cache = self.limits.lock().unwrap_or_else(|p| p.into_inner());
+        Some(
+            cache
+                .entry(key)
+                .or_insert_with(|| JointLimits::from_urdf(urdf, &meta.joint_names))
+                .clone(),
+        )
     }
 
     /// Every episode, in the order it was committed, as its metadata record describes it.

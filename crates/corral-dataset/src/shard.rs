@@ -21,8 +21,8 @@ use mcap::{MAGIC, McapError};
 
 use crate::DatasetError;
 use crate::layout::{
-    DATASET_METADATA_NAME, EPISODE_METADATA_PREFIX, EpisodeTags, FORMAT_NAME, FORMAT_VERSION,
-    parse_episode_tags,
+    DATASET_METADATA_NAME, EMBODIMENT_PREFIX, EPISODE_METADATA_PREFIX, EpisodeTags, FORMAT_NAME,
+    FORMAT_VERSION, parse_episode_tags,
 };
 use crate::manifest::ShardEntry;
 
@@ -46,6 +46,8 @@ pub(crate) struct ScannedShard {
     pub(crate) channels: HashMap<u16, String>,
     /// Committed episodes, in file order.
     pub(crate) episodes: Vec<ScannedEpisode>,
+    /// Embodiment name → the URDF text of its `embodiment/<name>.urdf` attachment.
+    pub(crate) urdfs: HashMap<String, String>,
     /// Bytes after the last committed episode that were not part of a complete record
     /// (unfinished shards only): the torn tail of a commit that never returned.
     pub(crate) torn_tail_bytes: u64,
@@ -137,6 +139,7 @@ fn torn_at_creation(path: &Path, bytes: u64) -> ScannedShard {
         bytes,
         channels: HashMap::new(),
         episodes: Vec::new(),
+        urdfs: HashMap::new(),
         torn_tail_bytes: bytes,
         torn_at_creation: true,
     }
@@ -255,15 +258,78 @@ fn scan_finished(
         .iter()
         .map(|(id, c)| (*id, c.topic.clone()))
         .collect();
+    let mut urdfs = HashMap::new();
+    for index in &summary.attachment_indexes {
+        if let Some(name) = urdf_embodiment(&index.name) {
+            let text = read_attachment_at(file, path, bytes, index)?;
+            urdfs.insert(name.to_owned(), text);
+        }
+    }
     Ok(ScannedShard {
         path: path.to_owned(),
         finished: true,
         bytes,
         channels,
         episodes,
+        urdfs,
         torn_tail_bytes: 0,
         torn_at_creation: false,
     })
+}
+
+/// The embodiment whose URDF an attachment named `name` holds (`embodiment/<name>.urdf`).
+fn urdf_embodiment(name: &str) -> Option<&str> {
+    name.strip_prefix(EMBODIMENT_PREFIX)?.strip_suffix(".urdf")
+}
+
+/// The one record of `opcode` at `offset` (`length` bytes, as a summary index gives them);
+/// `None` when the range is outside the file, torn, or holds another record.
+fn record_at(
+    file: &mut File,
+    path: &Path,
+    bytes: u64,
+    (offset, length): (u64, u64),
+    opcode: u8,
+) -> Result<Option<RawRecord>, DatasetError> {
+    if !(RECORD_PREFIX..=MAX_RECORD_BYTES).contains(&length)
+        || offset.checked_add(length).is_none_or(|end| end > bytes)
+    {
+        return Ok(None);
+    }
+    file.seek(SeekFrom::Start(offset))
+        .map_err(|e| DatasetError::io(path, e))?;
+    let mut walker = Walker::new(BufReader::new(&mut *file), offset, offset + length);
+    match walker.next() {
+        Ok(Some(raw)) if raw.opcode == opcode => Ok(Some(raw)),
+        Ok(_) | Err(WalkError::Torn(_)) => Ok(None),
+        Err(WalkError::Io(e)) => Err(DatasetError::io(path, e)),
+    }
+}
+
+/// The text of the attachment `index` points to.
+fn read_attachment_at(
+    file: &mut File,
+    path: &Path,
+    bytes: u64,
+    index: &mcap::records::AttachmentIndex,
+) -> Result<String, DatasetError> {
+    let bad = |why: &str| {
+        DatasetError::corrupt(path, format!("attachment index {:?}: {why}", index.name))
+    };
+    let raw = record_at(
+        file,
+        path,
+        bytes,
+        (index.offset, index.length),
+        op::ATTACHMENT,
+    )?
+    .ok_or_else(|| bad("it does not point to an attachment record"))?;
+    match mcap::parse_record(raw.opcode, raw.body()) {
+        Ok(Record::Attachment { header, data, .. }) if header.name == index.name => {
+            String::from_utf8(data.into_owned()).map_err(|_| bad("the URDF is not UTF-8"))
+        }
+        _ => Err(bad("it does not point to that attachment")),
+    }
 }
 
 fn read_metadata_at(
@@ -281,32 +347,17 @@ fn read_metadata_at(
             ),
         )
     };
-    if index.length < RECORD_PREFIX
-        || index.length > MAX_RECORD_BYTES
-        || index
-            .offset
-            .checked_add(index.length)
-            .is_none_or(|end| end > bytes)
-    {
-        return Err(bad());
-    }
-    file.seek(SeekFrom::Start(index.offset))
-        .map_err(|e| DatasetError::io(path, e))?;
-    let mut walker = Walker::new(
-        BufReader::new(&mut *file),
-        index.offset,
-        index.offset + index.length,
-    );
-    match walker.next() {
-        Ok(Some(raw)) if raw.opcode == op::METADATA => {
-            match mcap::parse_record(raw.opcode, raw.body()) {
-                Ok(Record::Metadata(m)) if m.name == index.name => Ok(m.metadata),
-                _ => Err(bad()),
-            }
-        }
-        Ok(_) => Err(bad()),
-        Err(WalkError::Io(e)) => Err(DatasetError::io(path, e)),
-        Err(WalkError::Torn(_)) => Err(bad()),
+    let raw = record_at(
+        file,
+        path,
+        bytes,
+        (index.offset, index.length),
+        op::METADATA,
+    )?
+    .ok_or_else(bad)?;
+    match mcap::parse_record(raw.opcode, raw.body()) {
+        Ok(Record::Metadata(m)) if m.name == index.name => Ok(m.metadata),
+        _ => Err(bad()),
     }
 }
 
@@ -322,6 +373,7 @@ fn scan_linear(mut file: File, path: &Path, bytes: u64) -> Result<ScannedShard, 
         bytes,
         channels: HashMap::new(),
         episodes: Vec::new(),
+        urdfs: HashMap::new(),
         torn_tail_bytes: 0,
         torn_at_creation: false,
     };
@@ -366,6 +418,13 @@ fn scan_linear(mut file: File, path: &Path, bytes: u64) -> Result<ScannedShard, 
             },
             Record::Channel(c) => {
                 shard.channels.insert(c.id, c.topic);
+            }
+            Record::Attachment { header, data, .. } => {
+                if let (Some(name), Ok(text)) =
+                    (urdf_embodiment(&header.name), std::str::from_utf8(&data))
+                {
+                    shard.urdfs.insert(name.to_owned(), text.to_owned());
+                }
             }
             // The summary starts here: the writer died while finishing the shard.
             Record::DataEnd(_) | Record::Footer(_) => break,

@@ -76,6 +76,10 @@ pub struct GateConfig {
     /// Largest deviation of a step-to-step increase of `sim_time_s` from the period
     /// `1 / control_rate_hz`, as a fraction of the period, in `[0, 1)`. Default 0.01.
     pub sim_time_tolerance: f64,
+    /// Allowance for the last control step's motion when success is re-derived from the last
+    /// recorded state (which precedes the state success was declared in by one step), metres.
+    /// Default 0.02.
+    pub success_tolerance_m: f64,
 }
 
 impl Default for GateConfig {
@@ -88,6 +92,7 @@ impl Default for GateConfig {
             max_clipped_fraction: 0.25,
             absurd_command_factor: 1000.0,
             sim_time_tolerance: 0.01,
+            success_tolerance_m: 0.02,
         }
     }
 }
@@ -131,6 +136,12 @@ impl GateConfig {
             return Err(format!(
                 "sim_time_tolerance must be in [0, 1), not {}",
                 self.sim_time_tolerance
+            ));
+        }
+        if !(self.success_tolerance_m.is_finite() && self.success_tolerance_m >= 0.0) {
+            return Err(format!(
+                "success_tolerance_m must be a finite number >= 0, not {}",
+                self.success_tolerance_m
             ));
         }
         Ok(())
@@ -181,8 +192,9 @@ pub enum Defect {
     /// give. A finding of the stored episode ([`crate::verdicts::judge_episode`]), not of the
     /// record.
     TagMismatch,
-    /// The `success` tag and the `outcome` disagree: success without the outcome `success`, or
-    /// the outcome `success` without the tag.
+    /// The `success` tag and the `outcome` disagree (success without the outcome `success`, or
+    /// the outcome `success` without the tag), or the success claimed is contradicted by the
+    /// recorded state (the task's success predicate re-derived from it, [`crate::success`]).
     SuccessContradicted,
     /// No language instruction.
     MissingInstruction,
@@ -393,8 +405,62 @@ impl Tally {
     }
 }
 
-/// Runs every check of the gate on `episode`.
+/// Position limits of an embodiment's joints, in an episode's `joint_names` order: what the
+/// executed joint targets of an end-effector action space (after inverse kinematics) must stay
+/// within. The simulator clamps every target to them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointLimits {
+    /// Lower limit per joint, rad or m.
+    pub lower: Vec<f64>,
+    /// Upper limit per joint, rad or m.
+    pub upper: Vec<f64>,
+}
+
+impl JointLimits {
+    /// The limits of `joint_names` in `urdf` (the embodiment's URDF, as a shard stores it): a
+    /// revolute or prismatic joint's `<limit lower upper>`; a continuous joint is unbounded.
+    pub fn from_urdf(urdf: &str, joint_names: &[String]) -> Result<JointLimits, String> {
+        let robot =
+            urdf_rs::read_from_string(urdf).map_err(|e| format!("the URDF does not parse: {e}"))?;
+        let mut lower = Vec::with_capacity(joint_names.len());
+        let mut upper = Vec::with_capacity(joint_names.len());
+        for name in joint_names {
+            let joint = robot
+                .joints
+                .iter()
+                .find(|j| &j.name == name)
+                .ok_or_else(|| format!("the URDF has no joint {name:?}"))?;
+            let (lo, hi) = match joint.joint_type {
+                urdf_rs::JointType::Revolute | urdf_rs::JointType::Prismatic => {
+                    (joint.limit.lower, joint.limit.upper)
+                }
+                _ => (f64::NEG_INFINITY, f64::INFINITY),
+            };
+            if lo.is_nan() || hi.is_nan() || lo > hi {
+                return Err(format!("joint {name:?} has limits [{lo}, {hi}]"));
+            }
+            lower.push(lo);
+            upper.push(hi);
+        }
+        Ok(JointLimits { lower, upper })
+    }
+}
+
+/// Runs every check of the gate on `episode`, without joint limits: the executed joint targets
+/// of an end-effector space are then not checked against bounds (noted in
+/// [`GateReport::skipped`]). Where the embodiment's URDF is at hand, use
+/// [`check_episode_with`].
 pub fn check_episode(episode: &EpisodeRecord, config: &GateConfig) -> GateReport {
+    check_episode_with(episode, config, None)
+}
+
+/// Runs every check of the gate on `episode`; `limits` are its embodiment's joint limits (from
+/// its URDF), for the executed joint targets of end-effector action spaces.
+pub fn check_episode_with(
+    episode: &EpisodeRecord,
+    config: &GateConfig,
+    limits: Option<&JointLimits>,
+) -> GateReport {
     let mut tally = Tally::default();
     let mut skipped = Vec::new();
     let meta = &episode.meta;
@@ -448,6 +514,34 @@ pub fn check_episode(episode: &EpisodeRecord, config: &GateConfig) -> GateReport
             &mut executed_dim,
             &mut tally,
         );
+        if let Some(limits) = limits {
+            check_joint_targets(i, step, meta, limits, &mut tally);
+        }
+    }
+    if limits.is_none() && matches!(meta.action_space.kind, ActionKind::EndEffectorDelta) {
+        skipped.push(
+            "executed joint targets: the embodiment's joint limits are not known (no URDF), \
+             so they were not checked against bounds"
+                .to_owned(),
+        );
+    }
+    // An augmented copy's state is perturbed by design (noise, subsampling) and its success is
+    // its source's; the source's own verdict stands for it.
+    let rederived = if crate::augment::is_derived_id(&meta.episode_id) {
+        crate::success::Rederived::NotApplicable(
+            "success re-derivation: an augmented copy (its state is perturbed by design; the \
+             source episode's verdict stands)"
+                .to_owned(),
+        )
+    } else {
+        crate::success::rederive(meta, steps, config)
+    };
+    match rederived {
+        crate::success::Rederived::Consistent => {}
+        crate::success::Rederived::Contradicted(why) => {
+            tally.add(Defect::SuccessContradicted, || why);
+        }
+        crate::success::Rederived::NotApplicable(why) => skipped.push(why),
     }
     clips.report(config, &mut tally);
     check_times(steps, &mut tally);
@@ -754,6 +848,49 @@ fn check_executed(
                 )
             }),
             Some(_) => {}
+        }
+    }
+}
+
+/// The executed action of an end-effector space is one joint target per joint (after inverse
+/// kinematics), then the gripper command in `[0, 1]` if the robot has a gripper: each target
+/// within its joint's limits.
+fn check_joint_targets(
+    i: usize,
+    step: &Step,
+    meta: &EpisodeMeta,
+    limits: &JointLimits,
+    tally: &mut Tally,
+) {
+    if !matches!(meta.action_space.kind, ActionKind::EndEffectorDelta)
+        || limits.lower.len() != meta.joint_names.len()
+    {
+        return;
+    }
+    let n = limits.lower.len();
+    let values = &step.action_executed;
+    for (j, &v) in values.iter().enumerate().take(n) {
+        let (lo, hi) = (limits.lower[j], limits.upper[j]);
+        // NaN is the non-finite check's.
+        if v < lo || v > hi {
+            tally.add(Defect::ActionOutOfBounds, || {
+                format!(
+                    "steps[{i}].action_executed[{j}] = {v} (the target of joint {}) is outside \
+                     its limits [{lo}, {hi}]",
+                    meta.joint_names[j]
+                )
+            });
+            return;
+        }
+    }
+    if values.len() == n + 1 {
+        let g = values[n];
+        if !(0.0..=1.0).contains(&g) && !g.is_nan() {
+            tally.add(Defect::ActionOutOfBounds, || {
+                format!(
+                    "steps[{i}].action_executed[{n}] = {g} (the gripper command) is outside [0, 1]"
+                )
+            });
         }
     }
 }

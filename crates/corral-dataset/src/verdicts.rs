@@ -19,7 +19,8 @@ use crate::merge::Progress;
 use crate::reader::DatasetReader;
 use crate::stats::EpisodeStats;
 use crate::validate::{
-    Defect, Duplicates, Finding, GateConfig, GateReport, check_episode, defect_codes,
+    Defect, Duplicates, Finding, GateConfig, GateReport, JointLimits, check_episode_with,
+    defect_codes,
 };
 use crate::writer::FINGERPRINT_TAG;
 use crate::writer::Validation;
@@ -28,8 +29,10 @@ use crate::writer::Validation;
 /// Stored with every committed episode in the `validation_gate` tag.
 ///
 /// 1: the checks before the tag existed (episodes without the tag); 2: commanded clipping and
-/// absurd commands, sim-time period, content duplicates.
-pub const GATE_VERSION: u32 = 2;
+/// absurd commands, sim-time period, content duplicates; 3: executed joint targets of
+/// end-effector spaces against the URDF's joint limits, success re-derived from the recorded
+/// state.
+pub const GATE_VERSION: u32 = 3;
 
 /// The metadata tag holding the [`GATE_VERSION`] that made the stored verdict.
 pub const GATE_VERSION_TAG: &str = "validation_gate";
@@ -125,17 +128,30 @@ fn count(reasons: impl Iterator<Item = Vec<String>>) -> VerdictCounts {
     c
 }
 
-/// The current verdict on one stored episode: the gate ([`check_episode`]), content duplicates
+/// The current verdict on one stored episode: the gate ([`check_episode_with`], with the joint
+/// limits of its stored URDF, `limits`, from [`DatasetReader::joint_limits`]), content duplicates
 /// (`duplicates` holds the episodes judged before it), and its `stats` and `fingerprint` tags
 /// (from `tags`, the metadata record) against what its steps give. `corral dataset validate`, `info` and
 /// `audit` all judge through this one function.
 pub fn judge_episode(
     record: &EpisodeRecord,
     tags: Option<&BTreeMap<String, String>>,
+    limits: Option<Result<JointLimits, String>>,
     gate: &GateConfig,
     duplicates: &mut Duplicates,
 ) -> GateReport {
-    let mut report = check_episode(record, gate);
+    let (limits, limits_note) = match limits {
+        Some(Ok(l)) => (Some(l), None),
+        Some(Err(why)) => (None, Some(why)),
+        None => (None, None),
+    };
+    let mut report = check_episode_with(record, gate, limits.as_ref());
+    if let Some(why) = limits_note {
+        report.skipped.push(format!(
+            "joint limits from the stored URDF of {}: {why}",
+            record.meta.embodiment
+        ));
+    }
     let id = &record.meta.episode_id;
     let fingerprint = content_fingerprint(record);
     if let Some(finding) = duplicates.check(id, &fingerprint) {
@@ -198,7 +214,13 @@ pub fn judge_dataset(
                 continue;
             }
         };
-        let report = judge_episode(&record, reader.raw_tags(&id), gate, &mut duplicates);
+        let report = judge_episode(
+            &record,
+            reader.raw_tags(&id),
+            reader.joint_limits(&record.meta),
+            gate,
+            &mut duplicates,
+        );
         let stored_gate = reader
             .raw_tags(&id)
             .and_then(|t| t.get(GATE_VERSION_TAG))

@@ -6,6 +6,7 @@ use std::fs::{self, File, OpenOptions};
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
+use corral_wire::record::EpisodeMeta;
 use corral_wire::worker_to_archiver::EpisodeRecord;
 use foxglove::Encode;
 use foxglove::messages::{CompressedImage, PoseInFrame, Quaternion, Vector3};
@@ -28,6 +29,7 @@ use crate::manifest::{
     Manifest, ManifestEpisode, ShardEntry, shard_file_name, shard_files_in, shard_index, sync_dir,
 };
 use crate::stats::EpisodeStats;
+use crate::validate::JointLimits;
 use crate::{DatasetError, shard};
 
 /// Tuning of a [`DatasetWriter`].
@@ -179,7 +181,12 @@ pub struct DatasetWriter {
     done: bool,
     /// Supplies embodiment definitions (URDF, declaration) for the per-shard embodiment records.
     embodiments: Option<EmbodimentResolver>,
+    /// Joint limits from a resolved URDF, per (embodiment, joint names).
+    limits: HashMap<(String, Vec<String>), KnownLimits>,
 }
+
+/// Joint limits from a resolved URDF: `None` when the resolver does not know the embodiment.
+type KnownLimits = Option<Result<JointLimits, String>>;
 
 impl fmt::Debug for DatasetWriter {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
@@ -264,6 +271,7 @@ impl DatasetWriter {
             episodes_written: 0,
             done: false,
             embodiments: None,
+            limits: HashMap::new(),
         };
         writer.reconcile()?;
         writer.store_manifest()?;
@@ -347,6 +355,23 @@ impl DatasetWriter {
         resolver: impl Fn(&str) -> Option<EmbodimentDefinition> + Send + 'static,
     ) {
         self.embodiments = Some(Box::new(resolver));
+    }
+
+    /// The joint limits of `meta`'s embodiment (in its `joint_names` order) from the URDF the
+    /// resolver gives, the same URDF the shard will store: what the gate checks executed joint
+    /// targets against. `None` when the resolver does not know the embodiment.
+    pub fn joint_limits(&mut self, meta: &EpisodeMeta) -> KnownLimits {
+        let key = (meta.embodiment.clone(), meta.joint_names.clone());
+        if let Some(known) = self.limits.get(&key) {
+            return known.clone();
+        }
+        let limits = self
+            .embodiments
+            .as_ref()
+            .and_then(|resolve| resolve(&meta.embodiment))
+            .map(|d| JointLimits::from_urdf(&d.urdf, &meta.joint_names));
+        self.limits.insert(key, limits.clone());
+        limits
     }
 
     /// Whether `episode_id` is committed.

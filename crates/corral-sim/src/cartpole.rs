@@ -53,11 +53,11 @@ pub(crate) const DT: f64 = 0.02;
 /// Physics substeps per control step (5 ms each).
 pub(crate) const SUBSTEPS: u32 = 4;
 /// Truncation limit (and success), steps.
-pub(crate) const MAX_STEPS: u32 = 500;
+pub(crate) const MAX_STEPS: u32 = corral_wire::tasks::CARTPOLE_STEPS;
 /// Termination: `|x|` above this, m.
-pub(crate) const X_LIMIT: f64 = 2.4;
+pub(crate) const X_LIMIT: f64 = corral_wire::tasks::CARTPOLE_X_LIMIT;
 /// Termination: `|θ|` above this, rad (12°).
-pub(crate) const THETA_LIMIT: f64 = 12.0 * 2.0 * std::f64::consts::PI / 360.0;
+pub(crate) const THETA_LIMIT: f64 = corral_wire::tasks::CARTPOLE_THETA_LIMIT;
 
 /// Cart drawing size, m (gymnasium's 50 × 30 px at its 125 px/m).
 const CART_HALF_WIDTH: f64 = 0.2;

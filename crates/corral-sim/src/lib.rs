@@ -63,9 +63,9 @@ pub use error::SimError;
 pub use registry::{embodiments_for, expert_for, tasks};
 
 /// Id of the pendulum swing-up task.
-pub const PENDULUM_SWINGUP: &str = "pendulum-swingup";
+pub const PENDULUM_SWINGUP: &str = corral_wire::tasks::PENDULUM_SWINGUP;
 /// Id of the cart-pole balancing task.
-pub const CARTPOLE_BALANCE: &str = "cartpole-balance";
+pub const CARTPOLE_BALANCE: &str = corral_wire::tasks::CARTPOLE_BALANCE;
 
 /// What an environment declares about itself; constant for its lifetime.
 #[derive(Debug, Clone, PartialEq)]

@@ -53,11 +53,11 @@ pub(crate) const SUBSTEPS: u32 = 10;
 /// Truncation limit, steps.
 pub(crate) const MAX_STEPS: u32 = 200;
 /// Success: `|θ|` below this, rad.
-pub(crate) const SUCCESS_ANGLE: f64 = 0.1;
+pub(crate) const SUCCESS_ANGLE: f64 = corral_wire::tasks::PENDULUM_UPRIGHT_ANGLE;
 /// Success: `|θ̇|` below this, rad/s.
-pub(crate) const SUCCESS_SPEED: f64 = 1.0;
+pub(crate) const SUCCESS_SPEED: f64 = corral_wire::tasks::PENDULUM_UPRIGHT_SPEED;
 /// Success: for this many consecutive steps (1 s at 20 Hz).
-pub(crate) const SUCCESS_HOLD_STEPS: u32 = 20;
+pub(crate) const SUCCESS_HOLD_STEPS: u32 = corral_wire::tasks::PENDULUM_HOLD_STEPS;
 
 /// The pendulum swing-up environment.
 #[derive(Debug)]

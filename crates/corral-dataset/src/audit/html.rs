@@ -2,9 +2,11 @@
 //! with `plotters` as inline SVG. No script, no external stylesheet, font or image, so the file
 //! can be mailed, archived next to the dataset and opened offline.
 //!
-//! Plots (one `<svg>` each): success rate per operator with its Wilson 95 % interval; box plots
-//! per operator of episode length, action magnitude and jerk; a box plot of operator → worker
-//! latency per operator; episodes per task × embodiment stacked by operator.
+//! Tables: operators (with the quality score), task × embodiment, style bias, operator flags,
+//! style profiles, outlier episodes, plan completion, validation. Plots (one `<svg>` each):
+//! success rate per operator with its Wilson 95 % interval; box plots per operator of episode
+//! length, action magnitude and jerk; a box plot of operator → worker latency per operator;
+//! episodes per task × embodiment stacked by operator.
 
 use std::fmt::Write as _;
 
@@ -453,8 +455,11 @@ pub fn render_html(report: &AuditReport) -> Result<String, DatasetError> {
     html_table(&mut out, &AuditReport::OPERATOR_HEADERS, &rows);
     out.push_str(
         "<p class=\"note\">|a| and jerk are normalised by the action space's bounds, so robots \
-         compare. Latency compares the operator's and the worker's clocks, which may belong to \
-         different machines. Rates are n/a for lockstep episodes.</p>\n",
+         compare. clip %: commanded steps outside the bounds; idle %: steps commanding no motion. \
+         quality: 0–100, 50 = on par with the other operators of the same task × embodiment \
+         (success, time to success, jerk, clip rate and idle share, each against the others). \
+         Latency compares the operator's and the worker's clocks, which may belong to different \
+         machines. Rates are n/a for lockstep episodes.</p>\n",
     );
 
     out.push_str("<h2>Task × embodiment</h2>\n");
@@ -478,9 +483,53 @@ pub fn render_html(report: &AuditReport) -> Result<String, DatasetError> {
 
     let _ = write!(
         out,
-        "<h2>Outlier episodes</h2>\n<p class=\"note\">Robust z-score (median and MAD within each \
-         task × embodiment) above {} in absolute value.</p>\n",
-        report.options.outlier_z
+        "<h2>Operator flags</h2>\n<p class=\"note\">Quality only: an operator whose median jerk, \
+         clip rate or idle share is at least {}× the other operators' reference and {} spreads \
+         above it, or whose success rate's Wilson interval lies below theirs, with at least {} \
+         of its episodes and {} of theirs in the same task × embodiment.</p>\n",
+        report.options.flag_ratio,
+        report.options.flag_z,
+        report.options.operator_min_episodes,
+        report.options.others_min_episodes
+    );
+    if report.operator_flags.is_empty() {
+        out.push_str("<p class=\"ok\">None.</p>\n");
+    } else {
+        out.push_str("<ul>");
+        for flag in &report.operator_flags {
+            let _ = write!(
+                out,
+                "<li class=\"flag\">{}</li>",
+                esc(&AuditReport::flag_text(flag))
+            );
+        }
+        out.push_str("</ul>\n");
+    }
+
+    out.push_str(
+        "<h2>Style profiles</h2>\n<p class=\"note\">How each operator drives against the other \
+         operators of the same task × embodiment (ratio of medians; episodes of the operator / of \
+         the others). A profile, never a flag.</p>\n",
+    );
+    if report.style_profiles.is_empty() {
+        out.push_str("<p class=\"ok\">No task × embodiment shared by two operators.</p>\n");
+    } else {
+        let rows: Vec<Vec<String>> = report
+            .style_profiles
+            .iter()
+            .map(AuditReport::style_cells)
+            .collect();
+        html_table(&mut out, &AuditReport::STYLE_HEADERS, &rows);
+    }
+
+    let _ = write!(
+        out,
+        "<h2>Outlier episodes</h2>\n<p class=\"note\">Floored z-score (median within each task × \
+         embodiment; spread 1.4826·MAD, at least {} % of the median and the metric's floor) above \
+         {} in absolute value, and at least {}× from the median.</p>\n",
+        report.options.spread_relative_floor * 100.0,
+        report.options.outlier_z,
+        report.options.outlier_ratio
     );
     if report.outliers.is_empty() {
         out.push_str("<p class=\"ok\">None.</p>\n");

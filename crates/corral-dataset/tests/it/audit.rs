@@ -400,7 +400,13 @@ fn quarantine_reasons_are_counted_from_the_validation_tags() {
     assert!(v.quarantined.is_empty());
     assert_eq!(v.judged_differently, vec!["v1-e000", "v2-e000"]);
     let text = report.to_string();
-    assert!(text.contains("current gate v2): 3 pass, 0 fail"), "{text}");
+    assert!(
+        text.contains(&format!(
+            "current gate v{}): 3 pass, 0 fail",
+            corral_dataset::verdicts::GATE_VERSION
+        )),
+        "{text}"
+    );
     assert!(
         text.contains(
             "stored at commit: 1 passed, 2 quarantined; judged differently now: v1-e000, v2-e000"

@@ -420,9 +420,31 @@ fn a_success_tag_the_outcome_contradicts() {
     let mut e = clean("s1-e000", 30);
     e.meta.outcome = EpisodeOutcome::Success;
     flags_exactly(&e, Defect::SuccessContradicted);
-    // Both agreeing is fine.
+    // Both agreeing: the tags are consistent, but the recorded pendulum never was upright.
     e.meta.success = true;
-    assert!(check_episode(&e, &GateConfig::default()).passed());
+    let report = check_episode(&e, &GateConfig::default());
+    assert_eq!(report.defects(), vec![Defect::SuccessContradicted]);
+    assert!(
+        report.reasons()[0].contains("upright"),
+        "{:?}",
+        report.reasons()
+    );
+    // On a task without a known success predicate, agreeing tags pass and the gate says what
+    // it could not check.
+    e.meta.task_id = "stack-blocks".into();
+    for step in &mut e.steps {
+        step.task_id = "stack-blocks".into();
+    }
+    let report = check_episode(&e, &GateConfig::default());
+    assert!(report.passed(), "{:?}", report.findings);
+    assert!(
+        report
+            .skipped
+            .iter()
+            .any(|s| s.contains("no success predicate")),
+        "{:?}",
+        report.skipped
+    );
 }
 
 #[test]

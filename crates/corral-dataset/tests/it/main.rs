@@ -7,6 +7,7 @@
 mod fixtures;
 
 mod audit;
+mod audit_operators;
 mod augment;
 mod commit;
 mod corrupt;
@@ -17,6 +18,7 @@ mod python;
 mod recovery;
 mod roundtrip;
 mod shards;
+mod success;
 mod tools;
 
 use std::path::{Path, PathBuf};

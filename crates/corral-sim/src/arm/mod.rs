@@ -67,15 +67,15 @@ use robot::Robot;
 use scene::{ObjectRole, SceneObject};
 
 /// Id of the reaching task.
-pub const REACH: &str = "reach";
+pub const REACH: &str = corral_wire::tasks::REACH;
 /// Id of the pushing task.
-pub const PUSH: &str = "push";
+pub const PUSH: &str = corral_wire::tasks::PUSH;
 /// Id of the lifting task.
-pub const LIFT: &str = "lift";
+pub const LIFT: &str = corral_wire::tasks::LIFT;
 /// Id of the pick-and-place task.
-pub const PICK_PLACE: &str = "pick-place";
+pub const PICK_PLACE: &str = corral_wire::tasks::PICK_PLACE;
 /// Task-id suffix selecting the `joint_positions` action space.
-pub const JOINTS_SUFFIX: &str = "-joints";
+pub const JOINTS_SUFFIX: &str = corral_wire::tasks::JOINTS_SUFFIX;
 
 /// Solver substeps per control step (rapier's `num_solver_iterations`: one physics step per
 /// control step, solved in this many substeps).
@@ -373,7 +373,7 @@ impl ArmEnv {
                     .object_pose(ObjectRole::Target)
                     .map_or(Vector::ZERO, |p| p.translation);
                 let dist = d(tcp, target);
-                let success = dist < 0.05;
+                let success = dist < corral_wire::tasks::REACH_RADIUS_M;
                 (success, if success { 1.0 } else { -dist })
             }
             TaskKind::Lift => {
@@ -381,7 +381,7 @@ impl ArmEnv {
                     .object_pose(ObjectRole::Cube)
                     .map_or(Vector::ZERO, |p| p.translation);
                 let height = f64::from(cube.z) - self.rest_z;
-                let success = height > 0.04;
+                let success = height > corral_wire::tasks::LIFT_HEIGHT_M;
                 let grasp = if grasped(ObjectRole::Cube) { 0.25 } else { 0.0 };
                 let reward = if success {
                     2.25
@@ -398,8 +398,9 @@ impl ArmEnv {
                     .object_pose(ObjectRole::Goal)
                     .map_or(Vector::ZERO, |p| p.translation);
                 let dist = d_xy(block, goal);
-                let on_table = block.z > 0.0 && block.z < 0.05;
-                let success = dist < 0.05 && on_table;
+                let on_table =
+                    block.z > 0.0 && f64::from(block.z) < corral_wire::tasks::PUSH_MAX_Z_M;
+                let success = dist < corral_wire::tasks::PUSH_RADIUS_M && on_table;
                 let reward = if success {
                     3.0
                 } else {
@@ -416,13 +417,14 @@ impl ArmEnv {
                     .map_or(Vector::ZERO, |p| p.translation);
                 let dist = d_xy(cube, coaster);
                 let resting_z = scene::COASTER_TOP + scene::CUBE_HALF;
-                let resting = (f64::from(cube.z) - resting_z).abs() < 0.01;
+                let resting = (f64::from(cube.z) - resting_z).abs()
+                    < corral_wire::tasks::PICK_PLACE_RESTING_TOLERANCE_M;
                 let still = self
                     .object(ObjectRole::Cube)
                     .and_then(|o| self.world.bodies.get(o.body))
                     .is_some_and(|b| b.linvel().length() < 0.05);
                 let released = self.robot.gripper_width(&self.world)
-                    > 2.0 * scene::CUBE_HALF + 0.004
+                    > 2.0 * scene::CUBE_HALF + corral_wire::tasks::RELEASE_CLEARANCE_M
                     && !self
                         .object(ObjectRole::Cube)
                         .and_then(|o| o.collider)

@@ -21,17 +21,17 @@ use crate::raster::Light;
 use crate::rng::SplitMix64;
 
 /// Half side of the lift / pick-place cube, metres.
-pub(crate) const CUBE_HALF: f64 = 0.02;
+pub(crate) const CUBE_HALF: f64 = corral_wire::tasks::CUBE_HALF_M;
 /// Half side of the push block, metres.
 pub(crate) const BLOCK_HALF: f64 = 0.025;
 /// Radius of the pick-place coaster, metres.
-pub(crate) const COASTER_RADIUS: f64 = 0.05;
+pub(crate) const COASTER_RADIUS: f64 = corral_wire::tasks::COASTER_RADIUS_M;
 /// Height of the coaster's top above the table, metres.
-pub(crate) const COASTER_TOP: f64 = 0.006;
+pub(crate) const COASTER_TOP: f64 = corral_wire::tasks::COASTER_TOP_M;
 /// Radius of the reach target marker, metres.
 pub(crate) const TARGET_RADIUS: f64 = 0.02;
 /// Radius of the push goal marker (the success radius), metres.
-pub(crate) const GOAL_RADIUS: f64 = 0.05;
+pub(crate) const GOAL_RADIUS: f64 = corral_wire::tasks::PUSH_RADIUS_M;
 
 /// Colour names used in instructions, and their RGB.
 const RED: (&str, [u8; 3]) = ("red", [200, 40, 40]);
