@@ -215,8 +215,23 @@ fn ensure(ok: bool, what: impl FnOnce() -> String) -> Checked {
     if ok { Ok(()) } else { Err(what()) }
 }
 
-/// Texts of the cells of the first row matching `row`.
+/// Texts of the cells of the first row matching `row`. The page rebuilds its tables on every
+/// refresh, so a row found just before a refresh goes stale while its cells are read: then it
+/// is found again (a few times, 100 ms apart).
 async fn cells(client: &Client, row: &str) -> Result<Vec<String>, String> {
+    let mut attempt = 0;
+    loop {
+        match cells_once(client, row).await {
+            Err(e) if e.contains("stale element") && attempt < 20 => {
+                attempt += 1;
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+            result => return result,
+        }
+    }
+}
+
+async fn cells_once(client: &Client, row: &str) -> Result<Vec<String>, String> {
     let tr = client
         .find(Locator::Css(row))
         .await
