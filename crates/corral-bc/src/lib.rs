@@ -14,7 +14,8 @@
 //! [`evaluate`] rolls a policy out in the simulator over N seeds and reports the success rate
 //! with a Wilson 95 % interval. [`compare`] runs the whole exercise: datasets from scripted
 //! operators of each style and proficiency, one policy per group with and without each
-//! augmentation, a table and a bar chart.
+//! augmentation and one per operator on its own data, the rank correlation between the audit's
+//! operator quality score and those policies' success ([`rank`]), tables and a bar chart.
 //!
 //! ```no_run
 //! use corral_bc::{EvalOptions, Selection, TrainOptions, evaluate, train};
@@ -46,11 +47,12 @@ pub mod eval;
 pub mod features;
 pub mod model;
 pub mod policy;
+pub mod rank;
 mod rng;
 pub mod select;
 pub mod train;
 
-pub use compare::{CompareOptions, CompareReport, compare};
+pub use compare::{CompareOptions, CompareReport, Preset, compare};
 pub use error::BcError;
 pub use eval::{EvalOptions, EvalReport, evaluate};
 pub use policy::{Policy, PolicyMeta};

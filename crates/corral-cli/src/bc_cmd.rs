@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::{Args, Subcommand};
-use corral_bc::compare::{Augmentation, CompareOptions};
+use corral_bc::compare::{Augmentation, CompareOptions, Preset};
 use corral_bc::{
     AugmentMode, EvalOptions, Policy, Selection, TagFilter, TrainOptions, TrainProgress,
 };
@@ -98,17 +98,25 @@ pub struct EvalArgs {
 /// Arguments of `corral bc compare`.
 #[derive(Debug, Args)]
 pub struct CompareArgs {
-    /// Task to collect and learn.
-    #[arg(long, default_value = "reach")]
-    pub task: String,
-    /// Robot.
-    #[arg(long, default_value = "planar2")]
-    pub embodiment: String,
-    /// Episodes each of the six scripted operators records.
-    #[arg(long, default_value_t = CompareOptions::default().episodes)]
-    pub episodes: u32,
+    /// Ready-made comparison: `lift` (Franka lift from state, 50 episodes per operator, MLP
+    /// 256×256×256; a few minutes in a release build) or `reach` (planar reach, 12 episodes,
+    /// MLP 128×128; seconds, and every policy succeeds). The options below override it.
+    #[arg(long, default_value_t = Preset::default())]
+    pub preset: Preset,
+    /// Task to collect and learn (default: the preset's).
+    #[arg(long)]
+    pub task: Option<String>,
+    /// Robot (default: the preset's).
+    #[arg(long)]
+    pub embodiment: Option<String>,
+    /// Episodes each of the six scripted operators records (default: the preset's).
+    #[arg(long)]
+    pub episodes: Option<u32>,
+    /// Hidden layer widths, comma-separated (default: the preset's).
+    #[arg(long, value_delimiter = ',')]
+    pub hidden: Option<Vec<usize>>,
     /// Evaluation episodes per policy.
-    #[arg(long, default_value_t = CompareOptions::default().seeds)]
+    #[arg(long, default_value_t = 100)]
     pub seeds: u64,
     /// First evaluation seed.
     #[arg(long, default_value_t = corral_bc::eval::DEFAULT_SEED0)]
@@ -126,6 +134,13 @@ pub struct CompareArgs {
     /// Augmentation whose copies replace the originals (repeatable; replaces the default list).
     #[arg(long = "augment-replace", value_name = "SPEC")]
     pub augment_replace: Vec<String>,
+    /// Train no augmented policies.
+    #[arg(long, conflicts_with_all = ["augment", "augment_replace"])]
+    pub no_augment: bool,
+    /// Skip the per-operator policies (and with them the rank correlation between the quality
+    /// score and policy success).
+    #[arg(long)]
+    pub no_per_operator: bool,
     /// Threads for evaluation (default: every core).
     #[arg(long)]
     pub threads: Option<usize>,
@@ -234,15 +249,23 @@ fn eval(args: EvalArgs) -> anyhow::Result<()> {
 }
 
 fn compare(args: CompareArgs) -> anyhow::Result<()> {
-    let mut options = CompareOptions {
-        task: args.task,
-        embodiment: args.embodiment,
-        episodes: args.episodes,
-        seeds: args.seeds,
-        seed0: args.seed0,
-        out: args.out,
-        ..CompareOptions::default()
-    };
+    let mut options = CompareOptions::preset(args.preset);
+    if let Some(task) = args.task {
+        options.task = task;
+    }
+    if let Some(embodiment) = args.embodiment {
+        options.embodiment = embodiment;
+    }
+    if let Some(episodes) = args.episodes {
+        options.episodes = episodes;
+    }
+    if let Some(hidden) = args.hidden {
+        options.train.hidden = hidden;
+    }
+    options.seeds = args.seeds;
+    options.seed0 = args.seed0;
+    options.out = args.out;
+    options.per_operator = !args.no_per_operator;
     options.train.epochs = args.epochs;
     options.train.seed = args.seed;
     if let Some(t) = args.threads {
@@ -261,6 +284,9 @@ fn compare(args: CompareArgs) -> anyhow::Result<()> {
             .map(|(spec, mode)| Augmentation { spec, mode })
             .collect();
     }
+    if args.no_augment {
+        options.augmentations.clear();
+    }
     for a in &options.augmentations {
         corral_dataset::augment::Transform::parse(&a.spec)?;
     }
@@ -269,6 +295,7 @@ fn compare(args: CompareArgs) -> anyhow::Result<()> {
     println!("{}", report.operators_markdown());
     println!("{}", report.table_markdown());
     println!("{}.", report.ordering());
+    println!("{}.", report.correlation_sentence());
     println!(
         "report: {}, {} ({:.0} s)",
         options.out.join("compare.md").display(),

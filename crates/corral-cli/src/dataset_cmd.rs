@@ -468,15 +468,8 @@ impl std::fmt::Display for StatsVerdicts {
             Some(c) => {
                 writeln!(
                     f,
-                    "validation: current gate v{}: {} passed, {} failed{}; failing checks: {}",
-                    c.gate_version,
-                    c.passed,
-                    c.failed,
-                    if c.unreadable > 0 {
-                        format!(", {} unreadable", c.unreadable)
-                    } else {
-                        String::new()
-                    },
+                    "validation: {}; failing checks: {}",
+                    c.headline(),
                     codes(&c.failing_checks)
                 )?;
                 writeln!(

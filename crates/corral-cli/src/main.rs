@@ -29,10 +29,36 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::Parser;
 
-use args::{Cli, Command, DatasetCommand};
+use args::{BenchArgs, BenchWhich, Cli, Command, DatasetCommand};
+
+/// Behaviour cloning's tensor library (candle) looks its thread count up on every matrix
+/// product: without `RAYON_NUM_THREADS` that means reading the CPU topology from /proc and
+/// sysfs each time, and then splitting even a 64×256 product over the cores. For the small
+/// MLPs of `corral bc` that costs more than the arithmetic (the default `bc compare` took
+/// 22.6 min without the variable and under 4 min with it on a 2-core machine). So `bc` and
+/// `bench bc` run candle on one thread unless the user sets the variable; evaluation still
+/// rolls out on every core (its own threads).
+fn pin_candle_threads(command: &Command) {
+    let bc = matches!(
+        command,
+        Command::Bc(_)
+            | Command::Bench(BenchArgs {
+                which: BenchWhich::Bc(_)
+            })
+    );
+    if bc && std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        // SAFETY: called first thing in `main`, before the runtime, the logger or anything
+        // else has started a thread, so no other thread can be reading the environment.
+        #[allow(unsafe_code)]
+        unsafe {
+            std::env::set_var("RAYON_NUM_THREADS", "1");
+        }
+    }
+}
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    pin_candle_threads(&cli.command);
     // `up` runs every role in one process: their per-episode logs would drown the summary.
     let quiet = matches!(
         cli.command,

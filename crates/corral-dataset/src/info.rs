@@ -58,6 +58,21 @@ pub struct CurrentVerdicts {
     pub unreadable: u64,
 }
 
+impl CurrentVerdicts {
+    /// `current gate v3: 40 passed, 2 failed, 1 unreadable`: the one line `info` and `stats`
+    /// both print.
+    pub fn headline(&self) -> String {
+        let mut line = format!(
+            "current gate v{}: {} passed, {} failed",
+            self.gate_version, self.passed, self.failed
+        );
+        if self.unreadable > 0 {
+            line.push_str(&format!(", {} unreadable", self.unreadable));
+        }
+        line
+    }
+}
+
 /// One shard file.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
 pub struct ShardInfo {
@@ -199,18 +214,7 @@ impl fmt::Display for DatasetInfo {
                 self.passed, self.quarantined, c.gate_version
             )?,
             Some(c) => {
-                writeln!(
-                    f,
-                    "validation     current gate v{}: {} pass, {} fail{}",
-                    c.gate_version,
-                    c.passed,
-                    c.failed,
-                    if c.unreadable > 0 {
-                        format!(", {} unreadable", c.unreadable)
-                    } else {
-                        String::new()
-                    }
-                )?;
+                writeln!(f, "validation     {}", c.headline())?;
                 writeln!(
                     f,
                     "               stored at commit: {} passed, {} quarantined ({} judged \

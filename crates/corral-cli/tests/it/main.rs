@@ -1,15 +1,18 @@
-//! Integration tests of the `corral` binary's dataset commands, on datasets `corral up` collects
-//! in the test (real simulation, real recording) and copies of them changed through the crate
-//! API.
+//! Integration tests of the `corral` binary's dataset and behaviour-cloning commands, on
+//! datasets `corral up` (or `bc compare`) collects in the test (real simulation, real
+//! recording) and copies of them changed through the crate API.
 //!
 //! - `validate_replay`: `corral dataset validate --replay` finds every fresh episode identical
 //!   to its re-simulation, and names the field and step of a recorded value that was changed.
 //! - `stats_verdicts`: `corral dataset stats` reports the current gate's verdicts beside the
 //!   stored ones, and only the stored ones with `--stored`.
+//! - `bc_compare`: `corral bc compare` runs a tiny comparison from its preset and overrides and
+//!   reports the operators' quality scores, their own-data policies and the rank correlation.
 
 // Tests unwrap by design.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod bc_compare;
 mod stats_verdicts;
 mod validate_replay;
 

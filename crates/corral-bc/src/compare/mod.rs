@@ -1,5 +1,6 @@
 //! `corral bc compare`: the classic exercise end to end — which operators' data is worth
-//! training on, and does augmentation help?
+//! training on, does the audit's operator quality score say so in advance, and does
+//! augmentation help?
 //!
 //! 1. **Collect.** Six scripted operators (`corral_sim::scripted`), one per style × proficiency
 //!    (`gentle`/`aggressive` × `worse`/`okay`/`better`, no reaction delay, no recovery), each
@@ -9,23 +10,35 @@
 //!    `corral dataset info|audit` and `corral bc train` read like any other (it holds no camera
 //!    frames: the policies see only low-dimensional state, and rendering would dominate the
 //!    run).
-//! 2. **Group.** One training set per proficiency (`proficiency=worse`, … : both styles) and per
+//! 2. **Score.** The audit's operator quality score is read from an audit of the collected
+//!    dataset ([`audit_dir`] with the default options: the figure `corral dataset audit` and
+//!    `corral status --dataset` show), before any policy is trained.
+//! 3. **Group.** One training set per proficiency (`proficiency=worse`, … : both styles) and per
 //!    style (`operator=gentle-worse,gentle-okay,gentle-better`, …: every proficiency), each with
-//!    the default selection rules (successful, non-quarantined originals).
-//! 3. **Train** one policy per group without augmentation and with each augmentation (by default
-//!    observation noise and action perturbation added to the originals as one extra copy each,
-//!    and temporal subsampling replacing them), same options and seed for all. Policies are
-//!    saved under `<out>/policies/<label>`.
-//! 4. **Evaluate** each over the same `seeds` seeds (from `seed0`, away from the collection
+//!    the default selection rules (successful, non-quarantined originals); and, unless
+//!    `per_operator` is off, one per operator (`operator=<id>`: its own successful episodes).
+//! 4. **Train** one policy per group without augmentation and (groups of several operators
+//!    only) with each augmentation (by default observation noise and action perturbation added
+//!    to the originals as one extra copy each, and temporal subsampling replacing them), same
+//!    options and seed for all. Policies are saved under `<out>/policies/<label>`.
+//! 5. **Evaluate** each over the same `seeds` seeds (from `seed0`, away from the collection
 //!    seeds) and tabulate episodes, steps, final training loss, success rate and its Wilson 95 %
-//!    interval: `<out>/compare.md`, `<out>/compare.html` (the table and a bar chart with the
-//!    intervals as error bars, inline SVG), `<out>/compare.json`.
+//!    interval; then the Spearman rank correlation between each operator's quality score and
+//!    the success of the policy trained on its own data, with its exact permutation p
+//!    ([`crate::rank`]). Written to `<out>/compare.md`, `<out>/compare.html` (the tables and a
+//!    bar chart with the intervals as error bars, inline SVG) and `<out>/compare.json`.
+//!
+//! The default is [`Preset::Lift`]: Franka lift from state with randomisation on, where cloned
+//! behaviour really fails on poor data. [`Preset::Reach`] is the quick planar reach of earlier
+//! releases (seconds, but every group's policy succeeds, so it separates nothing).
+
+mod report;
 
 use std::collections::HashMap;
-use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
+use corral_dataset::audit::{AuditOptions, audit_dir};
 use corral_dataset::{DatasetReader, DatasetWriter, WriterOptions};
 use corral_sim::scripted::{OperatorProfile, Proficiency, ScriptedOperator, Style};
 use corral_sim::{Env, EnvConfig};
@@ -35,8 +48,11 @@ use serde::Serialize;
 
 use crate::BcError;
 use crate::eval::{EvalOptions, EvalReport, evaluate};
+use crate::rank::RankCorrelation;
 use crate::select::{Selection, TagFilter};
 use crate::train::{AugmentMode, TrainOptions, train_episodes};
+
+pub use report::write_report;
 
 /// The styles compared.
 pub const STYLES: [Style; 2] = [Style::Gentle, Style::Aggressive];
@@ -51,6 +67,51 @@ pub struct Augmentation {
     pub spec: String,
     /// Whether the copy joins the originals or replaces them.
     pub mode: AugmentMode,
+}
+
+/// A ready-made comparison: task, robot, data and model sizes that are known to give a
+/// meaningful result (see the [module docs](self)).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Preset {
+    /// Franka lift from state, randomisation on: 50 episodes per operator, MLP 256×256×256, 30
+    /// epochs. A few minutes in a release build.
+    #[default]
+    Lift,
+    /// Planar two-link reach: 12 episodes per operator, MLP 128×128, 30 epochs. Seconds; every
+    /// policy succeeds, so it shows the pipeline, not the thesis.
+    Reach,
+}
+
+impl Preset {
+    /// Every preset.
+    pub const ALL: [Preset; 2] = [Preset::Lift, Preset::Reach];
+
+    /// Its name on the command line.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Preset::Lift => "lift",
+            Preset::Reach => "reach",
+        }
+    }
+}
+
+impl std::fmt::Display for Preset {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for Preset {
+    type Err = BcError;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Preset::ALL
+            .into_iter()
+            .find(|p| p.as_str() == s)
+            .ok_or_else(|| {
+                BcError::InvalidOption(format!("unknown preset {s:?}; expected lift or reach"))
+            })
+    }
 }
 
 /// What to compare.
@@ -68,8 +129,11 @@ pub struct CompareOptions {
     pub seed0: u64,
     /// Training options (their augmentation fields are set per row).
     pub train: TrainOptions,
-    /// Augmentations, each tried on every group.
+    /// Augmentations, each tried on every group of several operators.
     pub augmentations: Vec<Augmentation>,
+    /// Also train and evaluate one policy per operator on its own data, and correlate its
+    /// success with the operator's quality score.
+    pub per_operator: bool,
     /// Report directory.
     pub out: PathBuf,
     /// Threads for evaluation.
@@ -78,14 +142,29 @@ pub struct CompareOptions {
 
 impl Default for CompareOptions {
     fn default() -> Self {
+        CompareOptions::preset(Preset::default())
+    }
+}
+
+impl CompareOptions {
+    /// The options of `preset`, with every other field at its default.
+    pub fn preset(preset: Preset) -> CompareOptions {
+        let (task, embodiment, episodes, hidden) = match preset {
+            Preset::Lift => ("lift", "franka", 50, vec![256, 256, 256]),
+            Preset::Reach => ("reach", "planar2", 12, vec![128, 128]),
+        };
         CompareOptions {
-            task: "reach".into(),
-            embodiment: "planar2".into(),
-            episodes: 12,
+            task: task.into(),
+            embodiment: embodiment.into(),
+            episodes,
             seeds: 100,
             seed0: crate::eval::DEFAULT_SEED0,
-            train: TrainOptions::default(),
+            train: TrainOptions {
+                hidden,
+                ..TrainOptions::default()
+            },
             augmentations: default_augmentations(),
+            per_operator: true,
             out: PathBuf::from("bc-compare"),
             threads: EvalOptions::default().threads,
         }
@@ -112,7 +191,8 @@ pub fn default_augmentations() -> Vec<Augmentation> {
     ]
 }
 
-/// What one scripted operator collected.
+/// What one scripted operator collected, how the audit scores it and how a policy trained on
+/// its data alone does.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct OperatorRow {
     /// Operator id, `<style>-<proficiency>`.
@@ -127,17 +207,24 @@ pub struct OperatorRow {
     pub successes: u32,
     /// Steps recorded.
     pub steps: u64,
+    /// The audit's quality score (0–100, 50 = on par with the other operators).
+    pub quality_score: Option<f64>,
+    /// Success rate of the policy trained on this operator's own data; `None` when it was not
+    /// trained (per-operator policies off, or no successful episode to train on).
+    pub own_policy_success: Option<f64>,
 }
 
 /// One trained and evaluated policy.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct CompareRow {
-    /// Row label, e.g. `better` or `better + obs-noise:0.01`.
+    /// Row label, e.g. `better`, `better + obs-noise:0.01` or `gentle-worse`.
     pub label: String,
-    /// The group (`worse`, …, `gentle`, `aggressive`).
+    /// The group (`worse`, …, `gentle`, `aggressive`, or an operator id).
     pub group: String,
     /// The filter that makes the group.
     pub filter: String,
+    /// Whether the group is one operator's own data.
+    pub per_operator: bool,
     /// Augmentation, if any.
     pub augmentation: Option<Augmentation>,
     /// Episodes trained on (before augmentation).
@@ -175,8 +262,19 @@ pub struct CompareReport {
     pub operators: Vec<OperatorRow>,
     /// Per policy.
     pub rows: Vec<CompareRow>,
+    /// Spearman's ρ between the operators' quality scores and their own-data policies'
+    /// success, over the operators that have both; `None` when fewer than 3 do or either
+    /// side is constant.
+    pub correlation: Option<RankCorrelation>,
     /// Wall-clock time of the whole run, seconds.
     pub seconds: f64,
+}
+
+/// One training set.
+struct Group {
+    name: String,
+    filter: TagFilter,
+    per_operator: bool,
 }
 
 /// Runs the comparison (see the [module docs](self)); `progress` gets one line per stage.
@@ -190,6 +288,7 @@ pub fn compare(
             "compare needs at least one episode per operator and one evaluation seed".into(),
         ));
     }
+    options.train.check()?;
     let mut config = EnvConfig::on(&options.task, &options.embodiment);
     if config.embodiment.is_empty() {
         config.embodiment = corral_sim::embodiments_for(&options.task)
@@ -228,6 +327,8 @@ pub fn compare(
                 episodes: options.episodes,
                 successes: 0,
                 steps: 0,
+                quality_score: None,
+                own_policy_success: None,
             };
             for i in 0..options.episodes {
                 let seed = k * 10_000 + u64::from(i);
@@ -253,47 +354,64 @@ pub fn compare(
     }
     writer.finish()?;
 
-    // 2. Group.
+    // 2. Score, exactly as `corral dataset audit` does.
+    let audit = audit_dir(&dataset, &AuditOptions::default(), None, |_, _| {})?;
+    for q in &audit.operators {
+        if let Some(row) = operators.iter_mut().find(|o| o.operator == q.operator_id) {
+            row.quality_score = q.quality_score;
+        }
+    }
+
+    // 3. Group.
     let reader = DatasetReader::open(&dataset)?;
-    let mut groups: Vec<(String, TagFilter)> = PROFICIENCIES
+    let mut groups: Vec<Group> = PROFICIENCIES
         .iter()
-        .map(|p| {
-            (
-                p.to_string(),
-                TagFilter {
-                    key: "proficiency".into(),
-                    values: vec![p.to_string()],
-                },
-            )
+        .map(|p| Group {
+            name: p.to_string(),
+            filter: TagFilter {
+                key: "proficiency".into(),
+                values: vec![p.to_string()],
+            },
+            per_operator: false,
         })
         .collect();
     for style in STYLES {
-        groups.push((
-            style.to_string(),
-            TagFilter {
+        groups.push(Group {
+            name: style.to_string(),
+            filter: TagFilter {
                 key: "operator".into(),
                 values: PROFICIENCIES
                     .iter()
                     .map(|p| format!("{style}-{p}"))
                     .collect(),
             },
-        ));
+            per_operator: false,
+        });
+    }
+    if options.per_operator {
+        for o in &operators {
+            groups.push(Group {
+                name: o.operator.clone(),
+                filter: TagFilter {
+                    key: "operator".into(),
+                    values: vec![o.operator.clone()],
+                },
+                per_operator: true,
+            });
+        }
     }
     let mut cache: HashMap<String, EpisodeRecord> = HashMap::new();
 
-    // 3 + 4. Train and evaluate.
+    // 4 + 5. Train and evaluate.
     let mut rows = Vec::new();
     let eval_options = EvalOptions {
         seeds: options.seeds,
         seed0: options.seed0,
         threads: options.threads,
     };
-    let variants: Vec<Option<&Augmentation>> = std::iter::once(None)
-        .chain(options.augmentations.iter().map(Some))
-        .collect();
-    for (group, filter) in &groups {
+    for group in &groups {
         let selection = Selection {
-            filters: vec![filter.clone()],
+            filters: vec![group.filter.clone()],
             ..Selection::default()
         };
         let picked = selection.select(&reader);
@@ -306,11 +424,21 @@ pub fn compare(
                 episodes.push(e.clone());
             }
         }
-        for augmentation in &variants {
+        let variants: Vec<Option<&Augmentation>> = std::iter::once(None)
+            .chain(
+                options
+                    .augmentations
+                    .iter()
+                    .filter(|_| !group.per_operator)
+                    .map(Some),
+            )
+            .collect();
+        for augmentation in variants {
             let label = match augmentation {
-                None => group.clone(),
+                None => group.name.clone(),
                 Some(a) => format!(
-                    "{group} {} {}",
+                    "{} {} {}",
+                    group.name,
                     if a.mode == AugmentMode::Add {
                         "+"
                     } else {
@@ -341,15 +469,25 @@ pub fn compare(
                 &train,
                 &mut |_| {},
             )?;
-            let policy_dir = options.out.join("policies").join(file_label(&label));
+            let kind = if group.per_operator {
+                "operators"
+            } else {
+                "groups"
+            };
+            let policy_dir = options
+                .out
+                .join("policies")
+                .join(kind)
+                .join(file_label(&label));
             policy.save(&policy_dir)?;
             let mut eval = evaluate(&policy, &eval_options)?;
             eval.rollouts.clear();
             let t = &policy.meta().training;
             let row = CompareRow {
                 label: label.clone(),
-                group: group.clone(),
-                filter: filter.to_string(),
+                group: group.name.clone(),
+                filter: group.filter.to_string(),
+                per_operator: group.per_operator,
                 augmentation: augmentation.cloned(),
                 episodes: t.episodes.len(),
                 steps: t.steps,
@@ -366,9 +504,19 @@ pub fn compare(
                 100.0 * row.eval.interval[0],
                 100.0 * row.eval.interval[1]
             ));
+            if group.per_operator
+                && let Some(o) = operators.iter_mut().find(|o| o.operator == group.name)
+            {
+                o.own_policy_success = Some(row.eval.success_rate);
+            }
             rows.push(row);
         }
     }
+    let (scores, successes): (Vec<f64>, Vec<f64>) = operators
+        .iter()
+        .filter_map(|o| Some((o.quality_score?, o.own_policy_success?)))
+        .unzip();
+    let correlation = RankCorrelation::of(&scores, &successes);
     let t = &options.train;
     let report = CompareReport {
         task: config.task_id.clone(),
@@ -383,6 +531,7 @@ pub fn compare(
         ),
         operators,
         rows,
+        correlation,
         seconds: started.elapsed().as_secs_f64(),
     };
     write_report(&report, &options.out)?;
@@ -476,274 +625,4 @@ pub fn record_episode(
             return Ok(EpisodeRecord { meta, steps });
         }
     }
-}
-
-impl CompareReport {
-    /// The results table in Markdown.
-    pub fn table_markdown(&self) -> String {
-        let mut out = String::from(
-            "| dataset | episodes | steps | train loss | success rate | 95 % CI |\n\
-             |---|---:|---:|---:|---:|---|\n",
-        );
-        for r in &self.rows {
-            let _ = writeln!(
-                out,
-                "| {} | {} | {} | {:.4} | {:.1} % ({}/{}) | {:.1}–{:.1} % |",
-                r.label,
-                r.episodes,
-                r.steps,
-                r.train_loss,
-                100.0 * r.eval.success_rate,
-                r.eval.successes,
-                r.eval.episodes,
-                100.0 * r.eval.interval[0],
-                100.0 * r.eval.interval[1]
-            );
-        }
-        out
-    }
-
-    /// The operators table in Markdown.
-    pub fn operators_markdown(&self) -> String {
-        let mut out = String::from(
-            "| operator | style | proficiency | episodes | successful | steps |\n\
-             |---|---|---|---:|---:|---:|\n",
-        );
-        for o in &self.operators {
-            let _ = writeln!(
-                out,
-                "| {} | {} | {} | {} | {} | {} |",
-                o.operator, o.style, o.proficiency, o.episodes, o.successes, o.steps
-            );
-        }
-        out
-    }
-
-    /// The un-augmented row of `group`.
-    fn plain(&self, group: &str) -> Option<&CompareRow> {
-        self.rows
-            .iter()
-            .find(|r| r.group == group && r.augmentation.is_none())
-    }
-
-    /// What the table says about the expected ordering (better operators' data at least as
-    /// good as worse operators'), in one sentence.
-    pub fn ordering(&self) -> String {
-        match (self.plain("better"), self.plain("worse")) {
-            (Some(b), Some(w)) => {
-                let holds = b.eval.success_rate >= w.eval.success_rate;
-                let separated = b.eval.interval[0] > w.eval.interval[1];
-                format!(
-                    "better {:.1} % vs worse {:.1} %: the expected ordering (better ≥ worse) {}{}",
-                    100.0 * b.eval.success_rate,
-                    100.0 * w.eval.success_rate,
-                    if holds { "holds" } else { "does NOT hold" },
-                    if separated {
-                        ", and the 95 % intervals do not overlap"
-                    } else {
-                        "; the 95 % intervals overlap"
-                    }
-                )
-            }
-            _ => "better or worse could not be trained (no successful episodes)".into(),
-        }
-    }
-
-    /// The whole report in Markdown.
-    pub fn markdown(&self) -> String {
-        let mut out = String::new();
-        let _ = writeln!(
-            out,
-            "# Behaviour cloning: {} on {}\n\n{} episodes per scripted operator; each policy \
-             evaluated on {} seeds from {} (randomisation on). Training: {}. Success rates with \
-             Wilson 95 % intervals. `+ X`: originals plus one copy augmented with X; `→ X`: \
-             trained on the copies alone. Run took {:.0} s.\n",
-            self.task,
-            self.embodiment,
-            self.episodes_per_operator,
-            self.seeds,
-            self.seed0,
-            self.training,
-            self.seconds
-        );
-        let _ = writeln!(out, "## Collected data ({})\n", self.dataset.display());
-        out.push_str(&self.operators_markdown());
-        out.push_str("\n## Policies\n\n");
-        out.push_str(&self.table_markdown());
-        let _ = writeln!(out, "\n{}.", self.ordering());
-        out
-    }
-
-    /// The whole report as one self-contained HTML page with an SVG bar chart.
-    pub fn html(&self) -> Result<String, BcError> {
-        let mut out = String::new();
-        out.push_str(
-            "<!DOCTYPE html><html><head><meta charset=\"utf-8\"><title>corral bc compare</title>\
-             <style>body{font-family:system-ui,sans-serif;margin:2em auto;max-width:1000px;\
-             padding:0 1em;color:#222}table{border-collapse:collapse;font-size:.85em}\
-             th,td{border:1px solid #ddd;padding:.25em .5em}td.n{text-align:right}\
-             th{background:#f4f4f4}.note{color:#555;font-size:.9em}</style></head><body>",
-        );
-        let _ = write!(
-            out,
-            "<h1>Behaviour cloning: {} on {}</h1><p class=\"note\">{} episodes per scripted \
-             operator; each policy evaluated on {} seeds from {} (randomisation on). Training: \
-             {}. <code>+ X</code>: originals plus one copy augmented with X; <code>→ X</code>: \
-             trained on the copies alone.</p>",
-            esc(&self.task),
-            esc(&self.embodiment),
-            self.episodes_per_operator,
-            self.seeds,
-            self.seed0,
-            esc(&self.training)
-        );
-        out.push_str("<h2>Success rate per training set (95 % Wilson interval)</h2>");
-        out.push_str(&self.chart()?);
-        out.push_str(
-            "<h2>Policies</h2><table><thead><tr><th>dataset</th><th>episodes</th><th>steps</th>\
-             <th>train loss</th><th>success rate</th><th>95 % CI</th></tr></thead><tbody>",
-        );
-        for r in &self.rows {
-            let _ = write!(
-                out,
-                "<tr><td>{}</td><td class=\"n\">{}</td><td class=\"n\">{}</td><td class=\"n\">\
-                 {:.4}</td><td class=\"n\">{:.1} % ({}/{})</td><td class=\"n\">{:.1}–{:.1} %\
-                 </td></tr>",
-                esc(&r.label),
-                r.episodes,
-                r.steps,
-                r.train_loss,
-                100.0 * r.eval.success_rate,
-                r.eval.successes,
-                r.eval.episodes,
-                100.0 * r.eval.interval[0],
-                100.0 * r.eval.interval[1]
-            );
-        }
-        let _ = write!(
-            out,
-            "</tbody></table><p>{}.</p><h2>Collected data</h2><table><thead><tr>\
-             <th>operator</th><th>style</th><th>proficiency</th><th>episodes</th>\
-             <th>successful</th><th>steps</th></tr></thead><tbody>",
-            esc(&self.ordering())
-        );
-        for o in &self.operators {
-            let _ = write!(
-                out,
-                "<tr><td>{}</td><td>{}</td><td>{}</td><td class=\"n\">{}</td><td class=\"n\">{}\
-                 </td><td class=\"n\">{}</td></tr>",
-                esc(&o.operator),
-                esc(&o.style),
-                esc(&o.proficiency),
-                o.episodes,
-                o.successes,
-                o.steps
-            );
-        }
-        out.push_str("</tbody></table></body></html>\n");
-        Ok(out)
-    }
-
-    /// Horizontal bars (success rate) with error bars (Wilson 95 %), one per row, coloured by
-    /// augmentation.
-    fn chart(&self) -> Result<String, BcError> {
-        use plotters::prelude::*;
-        let n = self.rows.len();
-        let labels: Vec<String> = self.rows.iter().map(|r| r.label.clone()).collect();
-        let height = 80 + 26 * u32::try_from(n).unwrap_or(100).max(1);
-        let kinds: Vec<Option<String>> = std::iter::once(None)
-            .chain(
-                self.rows
-                    .iter()
-                    .filter_map(|r| r.augmentation.as_ref().map(|a| a.spec.clone()))
-                    .map(Some),
-            )
-            .fold(Vec::new(), |mut v, k| {
-                if !v.contains(&k) {
-                    v.push(k);
-                }
-                v
-            });
-        let err = |e: &dyn std::fmt::Display| BcError::Report(e.to_string());
-        let mut svg = String::new();
-        {
-            let root = SVGBackend::with_string(&mut svg, (900, height)).into_drawing_area();
-            root.fill(&WHITE).map_err(|e| err(&e))?;
-            #[allow(clippy::cast_precision_loss)]
-            let y_range = -0.5..(n as f64 - 0.5).max(0.5);
-            let mut chart = ChartBuilder::on(&root)
-                .margin(10)
-                .x_label_area_size(35)
-                .y_label_area_size(260)
-                .build_cartesian_2d(0.0f64..1.0, y_range)
-                .map_err(|e| err(&e))?;
-            let label_of = |v: &f64| {
-                if (v - v.round()).abs() > 1e-6 || *v < -0.1 {
-                    return String::new();
-                }
-                // Rounded and non-negative: the cast is exact.
-                #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-                let i = v.round() as usize;
-                // Row 0 at the top.
-                labels
-                    .get(n.saturating_sub(1).saturating_sub(i))
-                    .cloned()
-                    .unwrap_or_default()
-            };
-            chart
-                .configure_mesh()
-                .disable_y_mesh()
-                .y_labels(n.max(1))
-                .y_label_formatter(&label_of)
-                .x_desc("success rate")
-                .x_label_formatter(&|v| format!("{:.0} %", v * 100.0))
-                .draw()
-                .map_err(|e| err(&e))?;
-            for (i, r) in self.rows.iter().enumerate() {
-                #[allow(clippy::cast_precision_loss)]
-                let y = (n - 1 - i) as f64;
-                let kind = r.augmentation.as_ref().map(|a| a.spec.clone());
-                let colour = Palette99::pick(kinds.iter().position(|k| *k == kind).unwrap_or(0));
-                chart
-                    .draw_series([Rectangle::new(
-                        [(0.0, y - 0.35), (r.eval.success_rate, y + 0.35)],
-                        colour.mix(0.7).filled(),
-                    )])
-                    .map_err(|e| err(&e))?;
-                chart
-                    .draw_series([ErrorBar::new_horizontal(
-                        y,
-                        r.eval.interval[0],
-                        r.eval.success_rate,
-                        r.eval.interval[1],
-                        BLACK.stroke_width(2),
-                        10,
-                    )])
-                    .map_err(|e| err(&e))?;
-            }
-            root.present().map_err(|e| err(&e))?;
-        }
-        Ok(svg)
-    }
-}
-
-/// Writes `compare.md`, `compare.html` and `compare.json` into `dir`.
-pub fn write_report(report: &CompareReport, dir: &Path) -> Result<(), BcError> {
-    let write = |name: &str, text: String| -> Result<(), BcError> {
-        let path = dir.join(name);
-        std::fs::write(&path, text).map_err(|e| BcError::io(&path, e))
-    };
-    write("compare.md", report.markdown())?;
-    write("compare.html", report.html()?)?;
-    let json =
-        serde_json::to_string_pretty(report).map_err(|e| BcError::Report(format!("JSON: {e}")))?;
-    write("compare.json", json + "\n")
-}
-
-/// Escapes text for HTML.
-fn esc(text: &str) -> String {
-    text.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
 }
