@@ -99,8 +99,9 @@ pub struct EvalArgs {
 #[derive(Debug, Args)]
 pub struct CompareArgs {
     /// Ready-made comparison: `lift` (Franka lift from state, 50 episodes per operator, MLP
-    /// 256×256×256; a few minutes in a release build) or `reach` (planar reach, 12 episodes,
-    /// MLP 128×128; seconds, and every policy succeeds). The options below override it.
+    /// 256×256×256, no augmentation; under 3 minutes in a release build) or `reach` (planar
+    /// reach, 12 episodes, MLP 128×128, three augmentations; seconds, and every policy
+    /// succeeds). The options below override it.
     #[arg(long, default_value_t = Preset::default())]
     pub preset: Preset,
     /// Task to collect and learn (default: the preset's).
@@ -127,14 +128,14 @@ pub struct CompareArgs {
     /// Training seed (the same for every policy).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Augmentation added to the originals (repeatable; replaces the default list:
-    /// obs-noise:0.01, action-noise:0.003 added, subsample:2 replacing).
+    /// Augmentation added to the originals (repeatable; replaces the preset's list: none on
+    /// lift; obs-noise:0.01, action-noise:0.003 added and subsample:2 replacing on reach).
     #[arg(long = "augment", value_name = "SPEC")]
     pub augment: Vec<String>,
-    /// Augmentation whose copies replace the originals (repeatable; replaces the default list).
+    /// Augmentation whose copies replace the originals (repeatable; replaces the preset's list).
     #[arg(long = "augment-replace", value_name = "SPEC")]
     pub augment_replace: Vec<String>,
-    /// Train no augmented policies.
+    /// Train no augmented policies (whatever the preset).
     #[arg(long, conflicts_with_all = ["augment", "augment_replace"])]
     pub no_augment: bool,
     /// Skip the per-operator policies (and with them the rank correlation between the quality

@@ -18,9 +18,9 @@
 //!    the default selection rules (successful, non-quarantined originals); and, unless
 //!    `per_operator` is off, one per operator (`operator=<id>`: its own successful episodes).
 //! 4. **Train** one policy per group without augmentation and (groups of several operators
-//!    only) with each augmentation (by default observation noise and action perturbation added
-//!    to the originals as one extra copy each, and temporal subsampling replacing them), same
-//!    options and seed for all. Policies are saved under `<out>/policies/<label>`.
+//!    only) with each augmentation (none by default on lift; on reach observation noise and
+//!    action perturbation added to the originals as one extra copy each, and temporal
+//!    subsampling replacing them), same options and seed for all. Policies are saved under `<out>/policies/<label>`.
 //! 5. **Evaluate** each over the same `seeds` seeds (from `seed0`, away from the collection
 //!    seeds) and tabulate episodes, steps, final training loss, success rate and its Wilson 95 %
 //!    interval; then the Spearman rank correlation between each operator's quality score and
@@ -74,11 +74,11 @@ pub struct Augmentation {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Preset {
     /// Franka lift from state, randomisation on: 50 episodes per operator, MLP 256×256×256, 30
-    /// epochs. A few minutes in a release build.
+    /// epochs, no augmentation. 156 s in a release build on 2 cores.
     #[default]
     Lift,
-    /// Planar two-link reach: 12 episodes per operator, MLP 128×128, 30 epochs. Seconds; every
-    /// policy succeeds, so it shows the pipeline, not the thesis.
+    /// Planar two-link reach: 12 episodes per operator, MLP 128×128, 30 epochs, the default
+    /// augmentations. Seconds; every policy succeeds, so it shows the pipeline, not the thesis.
     Reach,
 }
 
@@ -149,9 +149,17 @@ impl Default for CompareOptions {
 impl CompareOptions {
     /// The options of `preset`, with every other field at its default.
     pub fn preset(preset: Preset) -> CompareOptions {
-        let (task, embodiment, episodes, hidden) = match preset {
-            Preset::Lift => ("lift", "franka", 50, vec![256, 256, 256]),
-            Preset::Reach => ("reach", "planar2", 12, vec![128, 128]),
+        // The augmentations' defaults are sized for the planar arm's ±10 mm steps; on lift
+        // they cost more than half the run and are a different question, so they are opt-in.
+        let (task, embodiment, episodes, hidden, augmentations) = match preset {
+            Preset::Lift => ("lift", "franka", 50, vec![256, 256, 256], Vec::new()),
+            Preset::Reach => (
+                "reach",
+                "planar2",
+                12,
+                vec![128, 128],
+                default_augmentations(),
+            ),
         };
         CompareOptions {
             task: task.into(),
@@ -163,7 +171,7 @@ impl CompareOptions {
                 hidden,
                 ..TrainOptions::default()
             },
-            augmentations: default_augmentations(),
+            augmentations,
             per_operator: true,
             out: PathBuf::from("bc-compare"),
             threads: EvalOptions::default().threads,

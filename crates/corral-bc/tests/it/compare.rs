@@ -117,7 +117,7 @@ fn threads_do_not_change_the_results() {
 /// operators' data must beat the worse operators' with 95 % intervals apart, and the quality
 /// score must rank the operators as their own-data policies do.
 #[test]
-#[ignore = "about 4 min in a release build: RAYON_NUM_THREADS=1 cargo test --release --workspace --test it default_comparison -- --ignored --nocapture"]
+#[ignore = "under 3 min in a release build: RAYON_NUM_THREADS=1 cargo test --release --workspace --test it default_comparison -- --ignored --nocapture"]
 fn default_comparison() {
     let dir = tempfile::tempdir().unwrap();
     let options = CompareOptions {
