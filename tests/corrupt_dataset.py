@@ -1265,6 +1265,10 @@ def inj_low_rate(ep, rng):
 
 # --- jerky_operator (operator-level) -----------------------------------------------------------
 
+# The audit's metrics of jerkiness (docs/audit.md §1): a flag on any of them catches a jerky
+# operator.
+JERK_METRICS = ("jerk", "relative_jerk", "chatter")
+
 def jerk(series):
     """Mean |second difference| (per control step²), the README's jerk (before dividing by the
     range, which is a constant per dimension)."""
@@ -1834,7 +1838,7 @@ def score(argv):
             row["unscored"] = row.get("unscored", 0) + 1
             continue
         mine = [f for f in flags if f.get("operator") == op]
-        hits = [f for f in mine if f.get("metric") in ("jerk", "relative_jerk")]
+        hits = [f for f in mine if f.get("metric") in JERK_METRICS]
         for f in hits:
             note = f"audit jerk flag of {op}: {flag_text(f)}"
             if clean is not None:
@@ -1844,7 +1848,7 @@ def score(argv):
                     note += f"; mean jerk {after:.4g}, clean {before:.4g} (x{after / before:.2f})"
             jerky_notes.append(note)
         for f in mine:
-            if f.get("metric") not in ("jerk", "relative_jerk"):
+            if f.get("metric") not in JERK_METRICS:
                 jerky_notes.append(f"other flag on {op} (not counted): {flag_text(f)}")
         if hits:
             row["flagged"] += 1

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Args;
-use corral_dataset::audit::{AuditOptions, AuditPlan, PlanCountMode, PlanLine};
+use corral_dataset::audit::{AuditOptions, AuditPlan, FlagRatios, PlanCountMode, PlanLine};
 
 /// `corral dataset audit DIR [--json] [--html REPORT.html] [--plan plan.toml]`.
 #[derive(Debug, Args)]
@@ -33,10 +33,14 @@ pub struct AuditArgs {
     /// … and at least this many times the median, or at most its inverse.
     #[arg(long, default_value_t = 3.0)]
     pub outlier_ratio: f64,
-    /// Operator flags: the operator's median jerk, clip rate or idle share at least this many
-    /// times the other operators' reference in the same task × embodiment …
-    #[arg(long, default_value_t = 2.0)]
+    /// Operator flags: the operator's median clip rate or idle share at least this many times
+    /// the other operators' reference in the same task × embodiment …
+    #[arg(long, default_value_t = FlagRatios::default().clip_rate)]
     pub flag_ratio: f64,
+    /// … or its median chatter (commands sawing back and forth) at least this many times
+    /// theirs …
+    #[arg(long, default_value_t = FlagRatios::default().chatter)]
+    pub chatter_flag_ratio: f64,
     /// … and at least this many (floored) spreads above it.
     #[arg(long, default_value_t = 3.0)]
     pub flag_z: f64,
@@ -93,6 +97,7 @@ pub fn run(args: AuditArgs, file: &crate::config::FileConfig) -> anyhow::Result<
         ("--outlier-z", args.outlier_z, 0.0),
         ("--outlier-ratio", args.outlier_ratio, 1.0),
         ("--flag-ratio", args.flag_ratio, 1.0),
+        ("--chatter-flag-ratio", args.chatter_flag_ratio, 1.0),
         ("--flag-z", args.flag_z, 0.0),
     ] {
         if !(value.is_finite() && value > least) {
@@ -107,7 +112,11 @@ pub fn run(args: AuditArgs, file: &crate::config::FileConfig) -> anyhow::Result<
         max_share: args.max_share,
         outlier_z: args.outlier_z,
         outlier_ratio: args.outlier_ratio,
-        flag_ratio: args.flag_ratio,
+        flag_ratios: FlagRatios {
+            chatter: args.chatter_flag_ratio,
+            clip_rate: args.flag_ratio,
+            idle_share: args.flag_ratio,
+        },
         flag_z: args.flag_z,
         operator_min_episodes: args.min_episodes,
         others_min_episodes: args.min_episodes,

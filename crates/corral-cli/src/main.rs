@@ -35,7 +35,7 @@ use args::{BenchArgs, BenchWhich, Cli, Command, DatasetCommand};
 /// product: without `RAYON_NUM_THREADS` that means reading the CPU topology from /proc and
 /// sysfs each time, and then splitting even a 64×256 product over the cores. For the small
 /// MLPs of `corral bc` that costs more than the arithmetic (the default `bc compare` took
-/// 22.6 min without the variable and under 4 min with it on a 2-core machine). So `bc` and
+/// 410 s without the variable and 156 s with it on a 2-core machine, same results). So `bc` and
 /// `bench bc` run candle on one thread unless the user sets the variable; evaluation still
 /// rolls out on every core (its own threads).
 fn pin_candle_threads(command: &Command) {

@@ -17,10 +17,10 @@
 //!   action; the two clocks belong to different machines, so offsets show up here too);
 //! * style-bias flags (one operator above a share, or a single operator, per task × embodiment)
 //!   and, given a plan, how far each plan line is;
-//! * **operator flags** (quality: jerk, clip rate or idle share far above the other operators of
-//!   the same task × embodiment, or a success rate far below theirs), **style profiles**
-//!   (magnitude and speed against the others: never a flag) and a 0–100 **quality score** per
-//!   operator ([`quality_scores`]); the rules are leave-one-operator-out comparisons with floored
+//! * **operator flags** (quality: chatter, clip rate or idle share far above the other
+//!   operators of the same task × embodiment, or a success rate far below theirs), **style
+//!   profiles** (magnitude and speed against the others: never a flag) and a 0–100 **quality
+//!   score** per operator ([`quality_scores`]); the rules are leave-one-operator-out comparisons with floored
 //!   spreads (`judged.rs`, `docs/audit.md`);
 //! * outlier episodes: far from their task × embodiment's median both in floored spreads and as
 //!   a ratio ([`floored_spread`], [`AuditOptions::outlier_ratio`]).
@@ -96,9 +96,10 @@ pub struct AuditOptions {
     /// … and at least this many episodes of the other operators there (one other operator is
     /// enough). Default 3.
     pub others_min_episodes: usize,
-    /// A quality metric where higher is worse (jerk, clip rate, idle share) is flagged when the
-    /// operator's median is at least this many times the others' reference … Default 2.
-    pub flag_ratio: f64,
+    /// A flagged quality metric where higher is worse (chatter, clip rate, idle share) is
+    /// flagged when the operator's median is at least this many times the others' reference
+    /// (per metric, see [`FlagRatios`]) …
+    pub flag_ratios: FlagRatios,
     /// … and at least this many spreads above it (the standardized difference). Default 3.
     pub flag_z: f64,
     /// Relative floor of every spread, as a share of |reference|: near-identical episodes
@@ -124,13 +125,55 @@ impl Default for AuditOptions {
             outlier_min_episodes: 5,
             operator_min_episodes: 3,
             others_min_episodes: 3,
-            flag_ratio: 2.0,
+            flag_ratios: FlagRatios::default(),
             flag_z: 3.0,
             spread_relative_floor: 0.1,
             spread_floors: SpreadFloors::default(),
             style_ratio: 1.5,
             quality_weights: QualityWeights::default(),
             gate: GateConfig::default(),
+        }
+    }
+}
+
+/// The ratio to the others' reference at which each higher-is-worse quality metric flags an
+/// operator (see [`AuditOptions::flag_ratios`]; `docs/audit.md` gives the measurements the
+/// defaults come from).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct FlagRatios {
+    /// Chatter: back-and-forth commands. Clean operators stay within about 1.3× of each other
+    /// (2× on the pendulum), a sawing operator is 4.5× or more, so default 2.5.
+    pub chatter: f64,
+    /// Clip rate. Default 2.
+    pub clip_rate: f64,
+    /// Idle share. Default 2.
+    pub idle_share: f64,
+}
+
+impl Default for FlagRatios {
+    fn default() -> Self {
+        FlagRatios {
+            chatter: 2.5,
+            clip_rate: 2.0,
+            idle_share: 2.0,
+        }
+    }
+}
+
+impl FlagRatios {
+    /// The ratio of `metric`; `None` for a metric that is not flagged by a ratio (relative
+    /// jerk is scored, never flagged: style shows in it).
+    pub fn of(&self, metric: Metric) -> Option<f64> {
+        match metric {
+            Metric::Chatter => Some(self.chatter),
+            Metric::ClipRate => Some(self.clip_rate),
+            Metric::IdleShare => Some(self.idle_share),
+            Metric::Length
+            | Metric::ActionMagnitude
+            | Metric::Jerk
+            | Metric::RelativeJerk
+            | Metric::TimeToSuccess
+            | Metric::SuccessRate => None,
         }
     }
 }
@@ -149,6 +192,8 @@ pub struct SpreadFloors {
     /// Relative jerk (jerk per unit of action magnitude; scripted operators drive at about
     /// 0.15–0.25). Default 0.01.
     pub relative_jerk: f64,
+    /// Chatter (1 = never alternating; clean driving 1–1.7). Default 0.05.
+    pub chatter: f64,
     /// Clip rate, share of commanded steps. Default 0.02.
     pub clip_rate: f64,
     /// Idle share, share of steps. Default 0.02.
@@ -164,6 +209,7 @@ impl Default for SpreadFloors {
             action_magnitude: 0.01,
             jerk: 1e-4,
             relative_jerk: 0.01,
+            chatter: 0.05,
             clip_rate: 0.02,
             idle_share: 0.02,
             time_to_success_s: 0.5,
@@ -269,6 +315,14 @@ pub struct EpisodeMetrics {
     /// per control step² (dimensionless); `None` without three consecutive commanded actions.
     /// Discrete actions use the choice index over `n − 1`.
     pub jerk: Option<f64>,
+    /// Command chatter: `1 / max(1 − p, 0.01)`, where `p` is the share of windows of three
+    /// consecutive non-zero increments of a bounded dimension (`a_{t−2} − a_{t−3}`,
+    /// `a_{t−1} − a_{t−2}`, `a_t − a_{t−1}`) whose sign flips twice (up, down, up): the
+    /// back-and-forth of tremor or over-correction. Smooth driving is about 1, smooth driving
+    /// plus independent noise at most about 1.7 (`p = 10/24`), a command that saws back and
+    /// forth on every step up to 100. Held or clipped values (a zero increment) drop out. `None`
+    /// for discrete actions and without such a window.
+    pub chatter: Option<f64>,
     /// Share of the commanded steps (continuous actions of the space's kind and size) with a
     /// finite value outside the action space's bounds, which the worker clipped: the gate's
     /// `commands_clipped` count, as a share in [0, 1]. `None` without such steps (discrete
@@ -303,6 +357,10 @@ pub struct EpisodeMetrics {
     #[serde(skip)]
     pub stored_reasons: Option<Vec<String>>,
 }
+
+/// The smallest `1 − p` of [`EpisodeMetrics::chatter`]: a command that alternates on every
+/// step scores 100, not infinity.
+pub const CHATTER_FLOOR: f64 = 0.01;
 
 /// A dimension is idle within this share of its bound (rate-like: from zero) or of its range
 /// (hold-like: from the previous command); see [`EpisodeMetrics::idle_share`].
@@ -421,8 +479,11 @@ impl EpisodeMetrics {
         let dims = dims_of(&meta.action_space);
         let mut magnitude = Mean::default();
         let mut jerk = Mean::default();
-        // The last two consecutive commanded actions, oldest first.
-        let mut history: Vec<Vec<f64>> = Vec::with_capacity(3);
+        let discrete = matches!(meta.action_space.kind, ActionKind::Discrete { .. });
+        // Chatter windows seen and those whose increments alternate.
+        let (mut windows, mut alternating) = (0u64, 0u64);
+        // The last three consecutive commanded actions, oldest first.
+        let mut history: Vec<Vec<f64>> = Vec::with_capacity(4);
         let mut latencies = Vec::new();
         let mut last_action_times = None;
         let (mut commanded, mut clipped, mut idle) = (0u64, 0u64, 0u64);
@@ -464,11 +525,30 @@ impl EpisodeMetrics {
                     magnitude.add(v.abs() / scale);
                 }
             }
-            if history.len() == 2 {
+            let h = history.len();
+            if h >= 2 {
                 for (d, dim) in dims.iter().enumerate() {
                     if let Some(range) = dim.range {
-                        let second = values[d] - 2.0 * history[1][d] + history[0][d];
+                        let second = values[d] - 2.0 * history[h - 1][d] + history[h - 2][d];
                         jerk.add(second.abs() / range);
+                    }
+                }
+            }
+            if h == 3 {
+                if !discrete {
+                    for (d, dim) in dims.iter().enumerate() {
+                        if dim.range.is_none() {
+                            continue;
+                        }
+                        let u = history[1][d] - history[0][d];
+                        let v = history[2][d] - history[1][d];
+                        let w = values[d] - history[2][d];
+                        // Exact zeros: a held or clipped value is no increment.
+                        #[allow(clippy::float_cmp)]
+                        if u != 0.0 && v != 0.0 && w != 0.0 {
+                            windows += 1;
+                            alternating += u64::from(u * v < 0.0 && v * w < 0.0);
+                        }
                     }
                 }
                 history.remove(0);
@@ -513,6 +593,8 @@ impl EpisodeMetrics {
             length: meta.length,
             action_magnitude: magnitude.get(),
             jerk: jerk.get(),
+            chatter: (windows > 0)
+                .then(|| 1.0 / (1.0 - share(alternating, windows)).max(CHATTER_FLOOR)),
             clip_rate: (commanded > 0).then(|| share(clipped, commanded)),
             idle_share: (!record.steps.is_empty()).then(|| share(idle, record.steps.len() as u64)),
             duration_s: (meta.control_rate_hz.is_finite() && meta.control_rate_hz > 0.0)
@@ -643,10 +725,16 @@ pub enum Metric {
     /// and so have more jerk, without being any less smooth).
     Jerk,
     /// [`EpisodeMetrics::jerk`] per unit of [`EpisodeMetrics::action_magnitude`]: how rough the
-    /// commands are for how hard they are (quality, higher is worse). Jerk alone grows with
-    /// style (on the arms an aggressive scripted operator has about 3× a gentle one's jerk at
-    /// about the same relative jerk); noise and tremor raise both.
+    /// commands are for how hard they are (quality, higher is worse: the quality score's
+    /// smoothness, never a flag). Jerk alone grows with style (on the arms an aggressive
+    /// scripted operator has about 3× a gentle one's jerk at about the same relative jerk), and
+    /// style still shows in relative jerk where good driving is bang-bang (an aggressive
+    /// pendulum swing-up reaches 4.4× a gentle and a nominal one's); noise and tremor raise
+    /// both.
     RelativeJerk,
+    /// [`EpisodeMetrics::chatter`] (quality, higher is worse): commands sawing back and forth,
+    /// which style does not produce.
+    Chatter,
     /// [`EpisodeMetrics::clip_rate`] (quality, higher is worse).
     ClipRate,
     /// [`EpisodeMetrics::idle_share`] (quality, higher is worse).
@@ -673,11 +761,12 @@ pub enum MetricRole {
 
 impl Metric {
     /// Every metric, in table order.
-    pub const ALL: [Metric; 8] = [
+    pub const ALL: [Metric; 9] = [
         Metric::Length,
         Metric::ActionMagnitude,
         Metric::Jerk,
         Metric::RelativeJerk,
+        Metric::Chatter,
         Metric::ClipRate,
         Metric::IdleShare,
         Metric::TimeToSuccess,
@@ -695,7 +784,7 @@ impl Metric {
 
     /// The quality metrics operators are flagged on.
     pub const QUALITY: [Metric; 4] = [
-        Metric::RelativeJerk,
+        Metric::Chatter,
         Metric::ClipRate,
         Metric::IdleShare,
         Metric::SuccessRate,
@@ -711,6 +800,7 @@ impl Metric {
             Metric::ActionMagnitude => "action_magnitude",
             Metric::Jerk => "jerk",
             Metric::RelativeJerk => "relative_jerk",
+            Metric::Chatter => "chatter",
             Metric::ClipRate => "clip_rate",
             Metric::IdleShare => "idle_share",
             Metric::TimeToSuccess => "time_to_success",
@@ -721,9 +811,11 @@ impl Metric {
     /// Quality, style or descriptive.
     pub fn role(self) -> MetricRole {
         match self {
-            Metric::RelativeJerk | Metric::ClipRate | Metric::IdleShare | Metric::SuccessRate => {
-                MetricRole::Quality
-            }
+            Metric::RelativeJerk
+            | Metric::Chatter
+            | Metric::ClipRate
+            | Metric::IdleShare
+            | Metric::SuccessRate => MetricRole::Quality,
             Metric::ActionMagnitude | Metric::TimeToSuccess => MetricRole::Style,
             Metric::Length | Metric::Jerk => MetricRole::Descriptive,
         }
@@ -739,6 +831,7 @@ impl Metric {
                 (Some(j), Some(m)) if m > 1e-9 => Some(j / m),
                 _ => None,
             },
+            Metric::Chatter => e.chatter,
             Metric::ClipRate => e.clip_rate,
             Metric::IdleShare => e.idle_share,
             Metric::TimeToSuccess => e.duration_s.filter(|_| e.success && success_trusted(e)),
@@ -753,6 +846,7 @@ impl Metric {
             Metric::ActionMagnitude => floors.action_magnitude,
             Metric::Jerk => floors.jerk,
             Metric::RelativeJerk => floors.relative_jerk,
+            Metric::Chatter => floors.chatter,
             Metric::ClipRate => floors.clip_rate,
             Metric::IdleShare => floors.idle_share,
             Metric::TimeToSuccess => floors.time_to_success_s,
@@ -769,6 +863,7 @@ impl Metric {
             | Metric::RelativeJerk
             | Metric::ClipRate
             | Metric::IdleShare => 3,
+            Metric::Chatter => 2,
             Metric::SuccessRate => 2,
             Metric::Jerk => 5,
         }

@@ -483,11 +483,14 @@ pub fn render_html(report: &AuditReport) -> Result<String, DatasetError> {
 
     let _ = write!(
         out,
-        "<h2>Operator flags</h2>\n<p class=\"note\">Quality only: an operator whose median jerk, \
-         clip rate or idle share is at least {}× the other operators' reference and {} spreads \
-         above it, or whose success rate's Wilson interval lies below theirs, with at least {} \
-         of its episodes and {} of theirs in the same task × embodiment.</p>\n",
-        report.options.flag_ratio,
+        "<h2>Operator flags</h2>\n<p class=\"note\">Quality only: an operator whose median \
+         chatter, clip rate or idle share is at least {}×, {}× or {}× the other operators' \
+         reference and {} spreads above it, or whose success rate's Wilson interval lies below \
+         theirs, with at least {} of its episodes and {} of theirs in the same task × \
+         embodiment.</p>\n",
+        report.options.flag_ratios.chatter,
+        report.options.flag_ratios.clip_rate,
+        report.options.flag_ratios.idle_share,
         report.options.flag_z,
         report.options.operator_min_episodes,
         report.options.others_min_episodes

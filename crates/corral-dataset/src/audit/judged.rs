@@ -107,8 +107,11 @@ impl Comparison {
                 _ => false,
             };
         }
+        let Some(threshold) = options.flag_ratios.of(self.metric) else {
+            return false;
+        };
         let large = match self.ratio {
-            Some(r) => r >= options.flag_ratio,
+            Some(r) => r >= threshold,
             None => self.operator_value > 0.0,
         };
         large
@@ -165,7 +168,7 @@ impl Comparison {
             self.spread.unwrap_or(0.0),
             options.spread_relative_floor * 100.0,
             self.metric.floor(&options.spread_floors),
-            options.flag_ratio,
+            options.flag_ratios.of(self.metric).unwrap_or(f64::NAN),
             options.flag_z,
         )
     }

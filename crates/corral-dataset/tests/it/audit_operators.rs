@@ -11,8 +11,8 @@
 use std::collections::BTreeSet;
 
 use corral_dataset::audit::{
-    AuditOptions, AuditReport, EpisodeMetrics, Metric, audit, quality_scores, render_html,
-    robust_z_scores,
+    AuditOptions, AuditReport, EpisodeMetrics, FlagRatios, Metric, audit, quality_scores,
+    render_html, robust_z_scores,
 };
 use corral_wire::record::{ActionKind, ActionSpace, EpisodeOutcome};
 use corral_wire::teleop_to_worker::ActionPayload;
@@ -31,6 +31,7 @@ fn jitter(key: &str) -> f64 {
 #[derive(Debug, Clone, Copy)]
 struct Habit {
     jerk: f64,
+    chatter: f64,
     magnitude: f64,
     duration_s: f64,
     clip_rate: f64,
@@ -42,6 +43,7 @@ struct Habit {
 // Relative jerk (jerk / magnitude) 0.2, as the scripted operators drive.
 const NOMINAL: Habit = Habit {
     jerk: 0.05,
+    chatter: 1.3,
     magnitude: 0.25,
     duration_s: 6.0,
     clip_rate: 0.005,
@@ -70,6 +72,7 @@ fn metrics(operator: &str, task: &str, k: usize, habit: Habit) -> EpisodeMetrics
         length: (duration_s * 50.0).round() as u32,
         action_magnitude: Some(vary("magnitude", habit.magnitude)),
         jerk: Some(vary("jerk", habit.jerk)),
+        chatter: Some(vary("chatter", habit.chatter)),
         clip_rate: Some(vary("clip", habit.clip_rate)),
         idle_share: Some(vary("idle", habit.idle_share)),
         duration_s: Some(duration_s),
@@ -108,15 +111,18 @@ fn run(list: &[EpisodeMetrics]) -> AuditReport {
     audit("mem", list.to_vec(), &AuditOptions::default(), None)
 }
 
+/// Commands sawing back and forth: chatter 5× (as the corrupted-dataset generator's jerky
+/// operator measures), relative jerk only 2×, below its flag ratio.
 fn jerky() -> Habit {
     Habit {
-        jerk: 3.0 * NOMINAL.jerk,
+        jerk: 2.0 * NOMINAL.jerk,
+        chatter: 5.0 * NOMINAL.chatter,
         ..NOMINAL
     }
 }
 
 #[test]
-fn audit_flags_a_jerky_operator_on_jerk_whatever_its_share_of_the_group() {
+fn audit_flags_a_jerky_operator_whatever_its_share_of_the_group() {
     // 12 episodes of one task: the jerky operator holds 3, 6 or 9 of them.
     let cases: [(&str, Vec<(&str, usize)>); 4] = [
         (
@@ -138,8 +144,7 @@ fn audit_flags_a_jerky_operator_on_jerk_whatever_its_share_of_the_group() {
             list.extend(episodes(op, "stack", 0, *n, habit));
         }
         let report = run(&list);
-        let expected =
-            BTreeSet::from([("jay".to_owned(), "stack".to_owned(), Metric::RelativeJerk)]);
+        let expected = BTreeSet::from([("jay".to_owned(), "stack".to_owned(), Metric::Chatter)]);
         assert_eq!(
             flags(&report),
             expected,
@@ -151,12 +156,12 @@ fn audit_flags_a_jerky_operator_on_jerk_whatever_its_share_of_the_group() {
         assert_eq!(c.n_operator, operators[0].1 as u64, "{case}");
         assert_eq!(c.n_others, (12 - operators[0].1) as u64, "{case}");
         let ratio = c.ratio.unwrap();
-        assert!((2.2..4.0).contains(&ratio), "{case}: ratio {ratio}");
+        assert!((3.5..7.5).contains(&ratio), "{case}: ratio {ratio}");
         assert!(c.standardized_difference.unwrap() >= 3.0, "{case}: {c:?}");
         // The reason carries the numbers.
         for needle in [
-            format!("{:.3}", c.operator_value),
-            format!("{:.3}", c.reference),
+            format!("{:.2}", c.operator_value),
+            format!("{:.2}", c.reference),
             format!("{ratio:.2}×"),
             format!("median of {} episodes", c.n_operator),
         ] {
@@ -169,7 +174,7 @@ fn audit_flags_a_jerky_operator_on_jerk_whatever_its_share_of_the_group() {
         assert!(
             report
                 .to_string()
-                .contains("FLAG jay on stack/arm: relative_jerk"),
+                .contains("FLAG jay on stack/arm: chatter"),
             "{case}"
         );
         // The jerky operator scores below every clean one.
@@ -303,7 +308,7 @@ fn audit_one_duplicated_episode_flags_nothing_new() {
 
 #[test]
 fn audit_two_identical_episodes_cannot_shrink_the_spread_into_a_flag() {
-    // A group of five: two identical episodes of ann, three of bob 36 % jerkier.
+    // A group of five: two identical episodes of ann, three of bob with 36 % more chatter.
     let mut list = vec![
         metrics("ann", "stack", 0, NOMINAL),
         metrics("ann", "stack", 0, NOMINAL),
@@ -311,16 +316,14 @@ fn audit_two_identical_episodes_cannot_shrink_the_spread_into_a_flag() {
     list[1].episode_id.push_str("-twin");
     for (k, factor) in [1.36, 1.37, 1.355].into_iter().enumerate() {
         let mut e = metrics("bob", "stack", k, NOMINAL);
-        e.jerk = Some(list[0].jerk.unwrap() * factor);
-        // The same magnitude, so that the relative jerk differs by exactly as much.
-        e.action_magnitude = list[0].action_magnitude;
+        e.chatter = Some(list[0].chatter.unwrap() * factor);
         list.push(e);
     }
-    let jerks: Vec<f64> = list.iter().map(|e| e.jerk.unwrap()).collect();
+    let chatter: Vec<f64> = list.iter().map(|e| e.chatter.unwrap()).collect();
     // Median and MAD alone call the twins far out (the problem this rule replaces).
     assert!(
-        robust_z_scores(&jerks).iter().any(|z| z.abs() > 10.0),
-        "{jerks:?}"
+        robust_z_scores(&chatter).iter().any(|z| z.abs() > 10.0),
+        "{chatter:?}"
     );
 
     // Default options, and with the minimum evidence lowered so that ann and bob are compared.
@@ -341,11 +344,14 @@ fn audit_two_identical_episodes_cannot_shrink_the_spread_into_a_flag() {
     // What holds it back is the effect size: require only 1.2× and bob is flagged (the floored
     // spread, 10 % of the reference, puts 36 % at 3.6 spreads).
     let loose = AuditOptions {
-        flag_ratio: 1.2,
+        flag_ratios: FlagRatios {
+            chatter: 1.2,
+            ..FlagRatios::default()
+        },
         ..compared
     };
     let report = audit("mem", list, &loose, None);
-    let expected = BTreeSet::from([("bob".to_owned(), "stack".to_owned(), Metric::RelativeJerk)]);
+    let expected = BTreeSet::from([("bob".to_owned(), "stack".to_owned(), Metric::Chatter)]);
     assert_eq!(flags(&report), expected);
     let d = report.operator_flags[0]
         .comparison
@@ -401,7 +407,7 @@ fn audit_quality_score_orders_a_worse_operator_below_a_better_one() {
     assert_eq!(row.quality_score, wes.score);
     assert_eq!(row.quality_components, wes.components);
     // The worse operator is also flagged where it is far worse, on both tasks: idle share 5×
-    // and jerk 2.5× the others'. Its success rate, 50 % of 10 against 90 % of 20, is not: the
+    // the others'. Its relative jerk, 2.5× theirs, lowers its score but is never a flag. Its success rate, 50 % of 10 against 90 % of 20, is not: the
     // Wilson intervals ([24, 76 %] and [70, 97 %]) overlap.
     let flagged: BTreeSet<(String, Metric)> = report
         .operator_flags
@@ -410,12 +416,7 @@ fn audit_quality_score_orders_a_worse_operator_below_a_better_one() {
         .collect();
     let expected: BTreeSet<(String, Metric)> = ["wes/stack", "wes/wipe"]
         .into_iter()
-        .flat_map(|g| {
-            [
-                (g.to_owned(), Metric::RelativeJerk),
-                (g.to_owned(), Metric::IdleShare),
-            ]
-        })
+        .flat_map(|g| [(g.to_owned(), Metric::IdleShare)])
         .collect();
     assert_eq!(flagged, expected);
 
@@ -492,7 +493,7 @@ fn audit_json_keeps_the_documented_shape() {
         );
     }
     assert_eq!(flag["operator"], "jay");
-    assert_eq!(flag["metric"], "relative_jerk");
+    assert_eq!(flag["metric"], "chatter");
     assert_eq!(
         (flag["n_operator"].as_u64(), flag["n_others"].as_u64()),
         (Some(4), Some(4))
@@ -580,4 +581,62 @@ fn audit_measures_clip_rate_and_idle_share_from_the_steps() {
     );
     assert_eq!(e.idle_share, Some(3.0 / 6.0));
     assert_eq!(e.clip_rate, Some(0.0));
+}
+
+#[test]
+fn audit_measures_chatter_from_consecutive_increments() {
+    let chatter = |actions: &[f64]| {
+        let steps: Vec<Option<f64>> = actions.iter().copied().map(Some).collect();
+        measured(ActionKind::JointEfforts, &steps).chatter
+    };
+    // Smooth: the increments never change sign.
+    assert_eq!(chatter(&[0.0, 0.1, 0.2, 0.3, 0.4]), Some(1.0));
+    // Sawing on every step: every window alternates, floored at 1 − p = 0.01.
+    let saw = chatter(&[0.5, -0.5, 0.5, -0.5, 0.5]).unwrap();
+    assert!((saw - 100.0).abs() < 1e-9, "{saw}");
+    // Increments +1, −1, +1, +1, −0.5: windows (+−+) alternate, (−++) and (++−) do not, so
+    // p = 1/3 and chatter = 1 / (2/3).
+    let mixed = chatter(&[0.0, 1.0, 0.0, 1.0, 2.0, 1.5]).unwrap();
+    assert!((mixed - 1.5).abs() < 1e-12, "{mixed}");
+    // A held value is no increment: the window through it drops out, the next alternates.
+    let held = chatter(&[0.1, 0.1, 0.2, 0.1, 0.2]).unwrap();
+    assert!((held - 100.0).abs() < 1e-9, "{held}");
+    // Three commands make no window; a step without a command breaks the run.
+    assert_eq!(chatter(&[0.0, 1.0, 0.0]), None);
+    let broken = measured(
+        ActionKind::JointEfforts,
+        &[Some(0.0), Some(1.0), None, Some(0.0), Some(1.0), Some(0.0)],
+    );
+    assert_eq!(broken.chatter, None);
+}
+
+/// A bang-bang swing-up driven hard has 4.4× the relative jerk of gentle and nominal drivers
+/// (measured on the pendulum) without sawing back and forth: no flag, only a lower smoothness
+/// component. A sawing operator in the same group is flagged on chatter.
+#[test]
+fn audit_flags_chatter_not_the_relative_jerk_of_a_bang_bang_style() {
+    let bang_bang = Habit {
+        jerk: 4.4 * NOMINAL.jerk,
+        ..NOMINAL
+    };
+    let mut list = episodes("agg", "swing", 0, 5, bang_bang);
+    list.extend(episodes("gen", "swing", 0, 5, NOMINAL));
+    list.extend(episodes("nom", "swing", 0, 5, NOMINAL));
+    let report = run(&list);
+    assert!(
+        report.operator_flags.is_empty(),
+        "{:#?}",
+        report.operator_flags
+    );
+    let agg = quality_scores(&list, &AuditOptions::default())
+        .into_iter()
+        .find(|q| q.operator_id == "agg")
+        .unwrap();
+    assert!(agg.components.jerk.unwrap() < 10.0, "{agg:?}");
+
+    list.extend(episodes("saw", "swing", 0, 5, jerky()));
+    assert_eq!(
+        flags(&run(&list)),
+        BTreeSet::from([("saw".to_owned(), "swing".to_owned(), Metric::Chatter)])
+    );
 }
