@@ -86,10 +86,29 @@ fn main() -> ExitCode {
     match runtime.block_on(dispatch(cli)) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", error_chain(&e));
             ExitCode::FAILURE
         }
     }
+}
+
+/// The error and its causes joined by `: `, as `{:#}` prints them, except that a cause whose
+/// text its parent's message already ends with is not printed again (several library errors
+/// put their source in their message and also return it as the source).
+fn error_chain(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    let mut parent = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if parent.is_empty() || !parent.ends_with(&text) {
+            if !out.is_empty() {
+                out.push_str(": ");
+            }
+            out.push_str(&text);
+        }
+        parent = text;
+    }
+    out
 }
 
 fn init_logging(verbose: u8, quiet: bool, file: Option<&std::path::Path>) {
@@ -241,5 +260,37 @@ pub(crate) async fn shutdown_signal() {
     #[cfg(not(unix))]
     {
         let _ = tokio::signal::ctrl_c().await;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::error_chain;
+
+    #[test]
+    fn a_cause_already_in_its_parents_message_is_printed_once() {
+        /// Its message includes its source, which it also returns as the source.
+        #[derive(Debug)]
+        struct Outer {
+            source: std::io::Error,
+        }
+        impl std::fmt::Display for Outer {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                write!(f, "dataset at /d: {}", self.source)
+            }
+        }
+        impl std::error::Error for Outer {
+            fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+                Some(&self.source)
+            }
+        }
+        let inner = std::io::Error::other("/d is not a corral dataset");
+        let e = anyhow::Error::new(Outer { source: inner }).context("the archiver failed");
+        assert_eq!(
+            error_chain(&e),
+            "the archiver failed: dataset at /d: /d is not a corral dataset"
+        );
+        let plain = anyhow::anyhow!("no such file").context("while reading plan.toml");
+        assert_eq!(error_chain(&plain), "while reading plan.toml: no such file");
     }
 }

@@ -287,8 +287,39 @@ pub async fn run(args: UpArgs) -> anyhow::Result<()> {
             .wait_for(|p| p.total_committed() + p.not_counted >= recorded)
             .await;
     };
-    let timed_out = tokio::time::timeout(deadline, collect).await.is_err();
+    // The archiver and the coordinator run until they are stopped: either ending first means it
+    // failed (e.g. `--out` is not a dataset), and the whole stack stops with its error at once
+    // instead of waiting out the deadline.
+    let (mut archiver, mut coordinator) = (archiver, coordinator);
+    let early = tokio::select! {
+        finished = tokio::time::timeout(deadline, collect) => Err(finished.is_err()),
+        ended = &mut archiver => Ok(role_ended("archiver", ended.map(|r| r.map(|_| ())))),
+        ended = &mut coordinator => Ok(role_ended("coordinator", ended.map(|r| r.map(|_| ())))),
+    };
     plan_met.abort();
+    let timed_out = match early {
+        Err(timed_out) => timed_out,
+        Ok(error) => {
+            for stop in [&stop_bots, &stop_workers, &stop_roles, &stop_archiver] {
+                stop.cancel();
+            }
+            // The other roles get a moment to stop; their own errors follow from this one.
+            let _ = tokio::time::timeout(Duration::from_secs(5), async {
+                for w in workers {
+                    let _ = w.await;
+                }
+                if !archiver.is_finished() {
+                    let _ = archiver.await;
+                }
+                if !coordinator.is_finished() {
+                    let _ = coordinator.await;
+                }
+            })
+            .await;
+            router.close().await;
+            return Err(error);
+        }
+    };
 
     stop_bots.cancel();
     stop_workers.cancel();
@@ -351,6 +382,24 @@ pub async fn run(args: UpArgs) -> anyhow::Result<()> {
         bail!("{} role(s) failed: {}", failures.len(), failures.join("; "));
     }
     Ok(())
+}
+
+/// The error of a role that ended before it was stopped: its own error, or that it ended.
+fn role_ended<E>(role: &str, ended: Result<Result<(), E>, tokio::task::JoinError>) -> anyhow::Error
+where
+    E: std::error::Error + Send + Sync + 'static,
+{
+    match ended {
+        Ok(Err(e)) => {
+            anyhow::Error::new(e).context(format!("the {role} failed; stopped everything"))
+        }
+        Ok(Ok(())) => {
+            anyhow::anyhow!("the {role} stopped before collection ended; stopped everything")
+        }
+        Err(e) => {
+            anyhow::Error::new(e).context(format!("the {role} task failed; stopped everything"))
+        }
+    }
 }
 
 /// Adds `key` to the keys file beside the dataset `out` (`<out>.coordinator-keys.json`, every

@@ -8,12 +8,15 @@
 //!   stored ones, and only the stored ones with `--stored`.
 //! - `bc_compare`: `corral bc compare` runs a tiny comparison from its preset and overrides and
 //!   reports the operators' quality scores, their own-data policies and the rank correlation.
+//! - `up_errors`: `corral up` stops at once with the archiver's error when `--out` is not a
+//!   dataset.
 
 // Tests unwrap by design.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod bc_compare;
 mod stats_verdicts;
+mod up_errors;
 mod validate_replay;
 
 use std::path::Path;

@@ -1,0 +1,53 @@
+//! `corral up` with a role that cannot start: the whole stack stops at once with that role's
+//! error, instead of waiting for the collection deadline.
+
+use std::process::Command;
+
+use crate::{BIN, text};
+
+#[test]
+fn up_into_a_directory_that_is_not_a_dataset_stops_with_the_archivers_error() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("notes");
+    std::fs::create_dir(&out).unwrap();
+    std::fs::write(out.join("todo.txt"), "not a dataset").unwrap();
+    let run = Command::new(BIN)
+        .args([
+            "up",
+            "--operators",
+            "1",
+            "--episodes",
+            "1",
+            "--lockstep",
+            "--timeout-s",
+            "300",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!run.status.success(), "{}", text(&run));
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    let error = stderr
+        .lines()
+        .find(|l| l.starts_with("error: "))
+        .unwrap_or_default();
+    assert!(error.contains("the archiver failed"), "{}", text(&run));
+    // The archiver's own reason, once (its message already carries its source).
+    assert_eq!(
+        error.matches("is not a corral dataset").count(),
+        1,
+        "{error}"
+    );
+    assert!(
+        error.contains("no manifest.json and is not empty"),
+        "{error}"
+    );
+    assert!(!stderr.contains("did not finish within"), "{}", text(&run));
+    // Nothing was written into the directory.
+    let names: Vec<_> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(names, vec![std::ffi::OsString::from("todo.txt")]);
+}
