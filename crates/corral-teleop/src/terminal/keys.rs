@@ -1,4 +1,4 @@
-//! crossterm key events → the canonical key names the mapping speaks (see `input.rs`).
+//! crossterm key events → the canonical key names the mapping speaks (see `input/keys.rs`).
 
 use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
 
