@@ -20,8 +20,8 @@
 //! * **operator flags** (quality: chatter, clip rate or idle share far above the other
 //!   operators of the same task × embodiment, or a success rate far below theirs), **style
 //!   profiles** (magnitude and speed against the others: never a flag) and a 0–100 **quality
-//!   score** per operator ([`quality_scores`]); the rules are leave-one-operator-out comparisons with floored
-//!   spreads (`judged.rs`, `docs/audit.md`);
+//!   score** per operator ([`quality_scores`]); the rules are leave-one-operator-out
+//!   comparisons with floored spreads (`judged.rs`, `docs/audit.md`);
 //! * outlier episodes: far from their task × embodiment's median both in floored spreads and as
 //!   a ratio ([`floored_spread`], [`AuditOptions::outlier_ratio`]).
 //!

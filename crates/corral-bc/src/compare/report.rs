@@ -38,7 +38,7 @@ fn operator_cells(o: &OperatorRow) -> [String; 8] {
         o.episodes.to_string(),
         o.successes.to_string(),
         o.steps.to_string(),
-        opt(o.quality_score, 1.0),
+        opt(o.quality_score),
         o.own_policy_success
             .map_or_else(|| "n/a".to_owned(), |s| format!("{:.0} %", 100.0 * s)),
     ]
@@ -56,8 +56,8 @@ fn html_row(cells: &[String], text: usize) -> String {
 }
 
 /// `12.3` or `n/a`.
-fn opt(v: Option<f64>, scale: f64) -> String {
-    v.map_or_else(|| "n/a".to_owned(), |v| format!("{:.1}", v * scale))
+fn opt(v: Option<f64>) -> String {
+    v.map_or_else(|| "n/a".to_owned(), |v| format!("{v:.1}"))
 }
 
 impl CompareReport {
