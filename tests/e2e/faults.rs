@@ -134,7 +134,14 @@ fn check_counts(s: &Setup) {
     let reader = corral_dataset::DatasetReader::open(Path::new(&s.data)).unwrap();
     let mut successes: BTreeMap<String, u64> = BTreeMap::new();
     let mut committed: BTreeMap<String, u64> = BTreeMap::new();
-    for m in reader.episodes() {
+    // The coordinator counts only what passed the gate: an episode committed in quarantine (on a
+    // loaded machine, a cart-pole episode that fell below 90 % of its control rate) is stored but
+    // never counted, so it is left out here too.
+    for entry in reader.entries() {
+        if !matches!(entry.validation, corral_dataset::Validation::Passed) {
+            continue;
+        }
+        let m = entry.meta;
         *committed.entry(m.task_id.clone()).or_default() += 1;
         if m.success {
             *successes.entry(m.task_id.clone()).or_default() += 1;
