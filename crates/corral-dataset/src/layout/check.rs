@@ -3,10 +3,14 @@
 #[allow(clippy::wildcard_imports)]
 use super::*;
 
-/// Checks what the layout relies on: step `i` has index `i` and the episode's id, `length`
-/// counts the steps, no float is NaN, raw frames have `width × height × 3` bytes, and every
-/// timestamp fits a `foxglove.Timestamp`.
-pub(crate) fn validate(episode: &EpisodeRecord) -> Result<(), DatasetError> {
+/// Checks what the layout relies on: step `i` has index `i` and the episode's id and task,
+/// `length` counts the steps, no float is NaN, raw frames have `width × height × 3` bytes, and
+/// every timestamp fits a `foxglove.Timestamp`.
+///
+/// The writer runs it before the first byte of a commit; the archiver runs it before anything
+/// else of an episode, to refuse what could never be stored. The reason is the
+/// [`DatasetError::InvalidEpisode`] it returns.
+pub fn validate(episode: &EpisodeRecord) -> Result<(), DatasetError> {
     let meta = &episode.meta;
     let id = meta.episode_id.as_str();
     let invalid = |reason: String| DatasetError::invalid(id, reason);
@@ -28,6 +32,12 @@ pub(crate) fn validate(episode: &EpisodeRecord) -> Result<(), DatasetError> {
             return Err(invalid(format!(
                 "steps[{i}] belongs to episode {:?}",
                 step.episode_id
+            )));
+        }
+        if step.task_id != meta.task_id {
+            return Err(invalid(format!(
+                "steps[{i}] belongs to task {:?}",
+                step.task_id
             )));
         }
         if usize::try_from(step.index).ok() != Some(i) {

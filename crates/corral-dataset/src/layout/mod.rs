@@ -13,6 +13,7 @@ mod tags;
 #[cfg(test)]
 mod tests;
 
+pub use check::validate;
 pub(crate) use check::*;
 pub(crate) use floats::*;
 pub(crate) use images::*;
