@@ -671,6 +671,9 @@ enum Wake {
     Cancelled,
 }
 
+/// Runs one episode: starts it, then takes a step on every wake (the clock, or in lockstep an
+/// accepted action) until the task, the operator, the session's time or the bus ends it.
+/// Returns how it ended and whether the operator asked to end the session after it.
 async fn run_episode(
     ctx: &SessionContext,
     env: &mut dyn Env,
@@ -686,249 +689,277 @@ async fn run_episode(
             .ends_at_ns
             .saturating_add((limits.grace_s.max(0.0) * 1e9) as u64),
     );
-    let a = &ctx.open.assignment;
-    let sid = a.session_id.as_str();
-    let episode_id = format!("{sid}-e{index:03}");
-    let seed = ctx.open.seed_base.wrapping_add(u64::from(index));
-    let spec = env.spec().clone();
-    let config_json = env_config(&ctx.open)
-        .map(|c| c.to_json())
-        .unwrap_or_default();
-    let start = env.reset(seed);
-    event(
-        &ch.events,
-        sid,
-        SessionEventKind::EpisodeStarted {
-            episode_id: episode_id.clone(),
-            instruction: spec.instruction.clone(),
-            seed,
-            index,
-        },
-    )
-    .await;
-    // Every frame of the tick: every camera, depth included. The first is the first camera's
-    // RGB frame, the one the operator sees.
-    let render = |env: &mut dyn Env| -> Vec<CameraImage> {
-        match env.frames() {
-            Ok(frames) => frames,
-            Err(e) => {
-                tracing::warn!(error = %e, "camera frames not rendered");
-                Vec::new()
-            }
-        }
-    };
-    let mut frames = render(env);
-    let started_at_ns = unix_now_ns();
-    let mut last_obs = Observation {
-        session_id: sid.to_string(),
-        episode_id: episode_id.clone(),
-        step: 0,
-        last_action_seq: None,
-        episode_time_s: start.sim_time_s,
-        worker_wall_ns: started_at_ns,
-        state: start.state.clone(),
-        gripper: start.gripper,
-        image: frames.first().cloned(),
-        reward: 0.0,
-        success: false,
-        done: false,
-        objects: start.objects.clone(),
-    };
-    publish_obs(&ch.obs, last_obs.clone()).await;
-
+    let mut episode = Episode::start(ctx, env, ch, index).await;
     // Actions still in the slot from the previous episode carry its id and are rejected by
     // `accept`; an action for this episode may already be here (the operator answers the
     // first observation quickly), so the slot is not cleared.
-    let period = Duration::from_secs_f64(1.0 / a.control_rate_hz);
-    let mut ticker = tokio::time::interval(period);
-    ticker.set_missed_tick_behavior(MissedTickBehavior::Skip);
-    ticker.tick().await; // the first tick completes at once
-    let mut current: Option<Current> = None;
-    let mut steps: Vec<Step> = Vec::with_capacity(spec.max_steps as usize);
-    let mut end_session = false;
-    let mut observed = start;
-    // Whether the task's success condition held after the last step taken.
-    let mut last_success = false;
-    // The recorded episode, once it ends. `EpisodeEnded` is announced by the caller once the
-    // episode is in the spool.
-    let finish = |steps: Vec<Step>, success: bool, outcome: EpisodeOutcome| {
-        let meta = EpisodeMeta {
-            episode_id: episode_id.clone(),
-            task_id: a.task_id.clone(),
-            operator_id: a.operator_id.clone(),
-            proficiency: ctx.open.proficiency.clone(),
-            embodiment: spec.embodiment.clone(),
-            instruction: spec.instruction.clone(),
-            control_rate_hz: a.control_rate_hz,
-            seed,
-            success,
-            outcome,
-            length: steps.len() as u32,
-            started_at_ns,
-            ended_at_ns: unix_now_ns(),
-            session_id: sid.to_string(),
-            worker_id: ctx.worker_id.clone(),
-            software_version: corral_wire::SOFTWARE_VERSION.to_string(),
-            joint_names: spec.joint_names.clone(),
-            action_space: spec.action_space.clone(),
-            env_config: config_json.clone(),
-            lockstep: a.lockstep,
-        };
-        Box::new(EpisodeRecord { meta, steps })
-    };
+    let mut ticker = control_ticker(ctx.open.assignment.control_rate_hz).await;
     loop {
-        // Wait for what triggers the next step: the clock, or (lockstep) a fresh action.
-        let wake = tokio::select! {
-            biased;
-            () = ctx.cancel.cancelled() => Wake::Cancelled,
-            r = ch.control.recv() => Wake::Control(r),
-            r = ch.actions.changed(), if a.lockstep => Wake::Action(r),
-            _ = ticker.tick(), if !a.lockstep => Wake::Tick,
-            () = tokio::time::sleep(LOCKSTEP_RESEND), if a.lockstep => Wake::Resend,
-            () = tokio::time::sleep_until(hard_stop) => Wake::GraceOver,
-            () = tokio::time::sleep_until(instant_at(limits.warn_at_ns)), if !*warned => Wake::Warn,
-        };
-        match wake {
+        match next_wake(ctx, ch, &mut ticker, hard_stop, *warned).await {
             Wake::Warn => {
                 *warned = true;
-                warn_operator(&ch.events, sid, limits).await;
+                warn_operator(&ch.events, episode.sid, limits).await;
                 continue;
             }
-            Wake::GraceOver => {
-                event(
-                    &ch.events,
-                    sid,
-                    SessionEventKind::EpisodeEnded {
-                        episode_id: episode_id.clone(),
-                        outcome: EpisodeOutcome::Aborted,
-                        steps: steps.len() as u32,
-                    },
-                )
-                .await;
-                return Ok((
-                    EpisodeEnd::Aborted {
-                        reason: GRACE_OVER.into(),
-                        steps: steps.len() as u32,
-                    },
-                    false,
-                ));
-            }
-            Wake::Cancelled => {
-                return Ok((
-                    EpisodeEnd::Aborted {
-                        reason: "session closed".into(),
-                        steps: steps.len() as u32,
-                    },
-                    false,
-                ));
-            }
+            Wake::GraceOver => return Ok(episode.abort(ch, GRACE_OVER, Announce::Yes).await),
+            Wake::Cancelled => return Ok(episode.abort(ch, "session closed", Announce::No).await),
             Wake::Control(None) | Wake::Action(None) => {
-                return Ok((
-                    EpisodeEnd::Aborted {
-                        reason: "bus closed".into(),
-                        steps: steps.len() as u32,
-                    },
-                    false,
-                ));
+                return Ok(episode.abort(ch, "bus closed", Announce::No).await);
             }
             Wake::Control(Some(request)) => {
-                match command_of(&request, sid, &mut ch.door) {
-                    Ok(ControlCommand::Discard) => {
-                        reply(request, Message::Ack).await;
-                        event(
-                            &ch.events,
-                            sid,
-                            SessionEventKind::EpisodeEnded {
-                                episode_id: episode_id.clone(),
-                                outcome: EpisodeOutcome::Aborted,
-                                steps: steps.len() as u32,
-                            },
-                        )
-                        .await;
-                        return Ok((
-                            EpisodeEnd::Aborted {
-                                reason: "discarded by the operator".into(),
-                                steps: steps.len() as u32,
-                            },
-                            false,
-                        ));
-                    }
-                    Ok(ControlCommand::EndSession) => {
-                        end_session = true;
-                        reply(request, Message::Ack).await;
-                    }
-                    Ok(ControlCommand::EndEpisode) if steps.is_empty() => {
-                        reply(
-                            request,
-                            refused("the episode has no step yet; discard it instead"),
-                        )
-                        .await;
-                    }
-                    Ok(ControlCommand::EndEpisode) => {
-                        reply(request, Message::Ack).await;
-                        // The task's verdict at the last step taken.
-                        let outcome = if last_success {
-                            EpisodeOutcome::Success
-                        } else {
-                            EpisodeOutcome::Failure
-                        };
-                        let record = finish(steps, last_success, outcome);
-                        return Ok((EpisodeEnd::Finished(record), end_session));
-                    }
-                    Ok(ControlCommand::StartEpisode) => {
-                        reply(request, refused("an episode is already running")).await;
-                    }
-                    Err(reason) => reply(request, refused(&reason)).await,
+                if let Some(end) = episode.on_control(request, ch).await {
+                    return Ok(end);
                 }
                 continue;
             }
             Wake::Resend => {
-                publish_obs(&ch.obs, last_obs.clone()).await;
+                publish_obs(&ch.obs, episode.last_obs.clone()).await;
                 continue;
             }
             Wake::Action(Some(received)) => {
-                match accept(
-                    received,
-                    sid,
-                    &episode_id,
-                    &spec.action_space,
-                    &a.capability,
-                    last_seq,
-                    rejections,
-                ) {
-                    Some(c) => current = Some(c),
-                    None => continue, // lockstep: only an accepted action advances the clock
+                if !episode.accept(received, last_seq, rejections) {
+                    continue; // lockstep: only an accepted action advances the clock
                 }
             }
             Wake::Tick => {
-                if let Some(received) = ch.actions.take()
-                    && let Some(c) = accept(
-                        received,
-                        sid,
-                        &episode_id,
-                        &spec.action_space,
-                        &a.capability,
-                        last_seq,
-                        rejections,
-                    )
-                {
-                    current = Some(c);
+                if let Some(received) = ch.actions.take() {
+                    episode.accept(received, last_seq, rejections);
                 }
             }
         }
+        if let Some(end) = episode.step(env, ch).await? {
+            return Ok(end);
+        }
+    }
+}
 
-        // One control step.
-        let before = observed;
-        let result = env.step(current.as_ref().map(|c| &c.applied))?;
+/// The control-rate clock of an episode, its first (immediate) tick taken.
+async fn control_ticker(control_rate_hz: f64) -> tokio::time::Interval {
+    let period = Duration::from_secs_f64(1.0 / control_rate_hz);
+    let mut ticker = tokio::time::interval(period);
+    ticker.set_missed_tick_behavior(MissedTickBehavior::Skip);
+    ticker.tick().await; // the first tick completes at once
+    ticker
+}
+
+/// Waits for what triggers the next step: the clock, or (lockstep) a fresh action; or for what
+/// interrupts the episode.
+async fn next_wake(
+    ctx: &SessionContext,
+    ch: &mut Channels,
+    ticker: &mut tokio::time::Interval,
+    hard_stop: tokio::time::Instant,
+    warned: bool,
+) -> Wake {
+    let lockstep = ctx.open.assignment.lockstep;
+    tokio::select! {
+        biased;
+        () = ctx.cancel.cancelled() => Wake::Cancelled,
+        r = ch.control.recv() => Wake::Control(r),
+        r = ch.actions.changed(), if lockstep => Wake::Action(r),
+        _ = ticker.tick(), if !lockstep => Wake::Tick,
+        () = tokio::time::sleep(LOCKSTEP_RESEND), if lockstep => Wake::Resend,
+        () = tokio::time::sleep_until(hard_stop) => Wake::GraceOver,
+        () = tokio::time::sleep_until(instant_at(ctx.open.limits.warn_at_ns)), if !warned => Wake::Warn,
+    }
+}
+
+/// Whether an aborted episode is announced (`EpisodeEnded` with outcome `Aborted`) before the
+/// session moves on: yes when the operator is still there to hear it (grace over, discarded),
+/// no when the session itself is going away (closed, bus gone).
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Announce {
+    Yes,
+    No,
+}
+
+/// Every frame of the tick: every camera, depth included. The first is the first camera's RGB
+/// frame, the one the operator sees.
+fn render(env: &mut dyn Env) -> Vec<CameraImage> {
+    match env.frames() {
+        Ok(frames) => frames,
+        Err(e) => {
+            tracing::warn!(error = %e, "camera frames not rendered");
+            Vec::new()
+        }
+    }
+}
+
+/// One episode in progress: what it started from and what it has recorded so far.
+struct Episode<'a> {
+    ctx: &'a SessionContext,
+    sid: &'a str,
+    id: String,
+    seed: u64,
+    spec: corral_sim::EnvSpec,
+    config_json: String,
+    started_at_ns: u64,
+    /// The action being applied.
+    current: Option<Current>,
+    steps: Vec<Step>,
+    /// The state before the next step.
+    observed: corral_sim::Observed,
+    /// The frames of `observed`, recorded with the next step.
+    frames: Vec<CameraImage>,
+    /// The last observation sent (sent again in lockstep when no action comes).
+    last_obs: Observation,
+    /// Whether the task's success condition held after the last step taken.
+    last_success: bool,
+    /// The operator asked to end the session after this episode.
+    end_session: bool,
+}
+
+impl<'a> Episode<'a> {
+    /// Resets the environment with the episode's seed, announces `EpisodeStarted` and publishes
+    /// the first observation.
+    async fn start(
+        ctx: &'a SessionContext,
+        env: &mut dyn Env,
+        ch: &Channels,
+        index: u32,
+    ) -> Episode<'a> {
+        let sid = ctx.open.assignment.session_id.as_str();
+        let id = format!("{sid}-e{index:03}");
+        let seed = ctx.open.seed_base.wrapping_add(u64::from(index));
+        let spec = env.spec().clone();
+        let config_json = env_config(&ctx.open)
+            .map(|c| c.to_json())
+            .unwrap_or_default();
+        let start = env.reset(seed);
+        event(
+            &ch.events,
+            sid,
+            SessionEventKind::EpisodeStarted {
+                episode_id: id.clone(),
+                instruction: spec.instruction.clone(),
+                seed,
+                index,
+            },
+        )
+        .await;
+        let frames = render(env);
+        let started_at_ns = unix_now_ns();
+        let last_obs = Observation {
+            session_id: sid.to_string(),
+            episode_id: id.clone(),
+            step: 0,
+            last_action_seq: None,
+            episode_time_s: start.sim_time_s,
+            worker_wall_ns: started_at_ns,
+            state: start.state.clone(),
+            gripper: start.gripper,
+            image: frames.first().cloned(),
+            reward: 0.0,
+            success: false,
+            done: false,
+            objects: start.objects.clone(),
+        };
+        publish_obs(&ch.obs, last_obs.clone()).await;
+        Episode {
+            ctx,
+            sid,
+            id,
+            seed,
+            steps: Vec::with_capacity(spec.max_steps as usize),
+            spec,
+            config_json,
+            started_at_ns,
+            current: None,
+            observed: start,
+            frames,
+            last_obs,
+            last_success: false,
+            end_session: false,
+        }
+    }
+
+    /// Takes `received` as the action to apply if [`accept`] lets it drive the robot.
+    fn accept(
+        &mut self,
+        received: Received,
+        last_seq: &mut Option<u64>,
+        rejections: &mut Rejections,
+    ) -> bool {
+        let a = &self.ctx.open.assignment;
+        match accept(
+            received,
+            self.sid,
+            &self.id,
+            &self.spec.action_space,
+            &a.capability,
+            last_seq,
+            rejections,
+        ) {
+            Some(c) => {
+                self.current = Some(c);
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// Answers a control request; the episode's end if the request ends it.
+    async fn on_control(
+        &mut self,
+        request: Request,
+        ch: &mut Channels,
+    ) -> Option<(EpisodeEnd, bool)> {
+        match command_of(&request, self.sid, &mut ch.door) {
+            Ok(ControlCommand::Discard) => {
+                reply(request, Message::Ack).await;
+                return Some(
+                    self.abort(ch, "discarded by the operator", Announce::Yes)
+                        .await,
+                );
+            }
+            Ok(ControlCommand::EndSession) => {
+                self.end_session = true;
+                reply(request, Message::Ack).await;
+            }
+            Ok(ControlCommand::EndEpisode) if self.steps.is_empty() => {
+                reply(
+                    request,
+                    refused("the episode has no step yet; discard it instead"),
+                )
+                .await;
+            }
+            Ok(ControlCommand::EndEpisode) => {
+                reply(request, Message::Ack).await;
+                // The task's verdict at the last step taken.
+                let outcome = if self.last_success {
+                    EpisodeOutcome::Success
+                } else {
+                    EpisodeOutcome::Failure
+                };
+                let success = self.last_success;
+                return Some(self.finish(success, outcome));
+            }
+            Ok(ControlCommand::StartEpisode) => {
+                reply(request, refused("an episode is already running")).await;
+            }
+            Err(reason) => reply(request, refused(&reason)).await,
+        }
+        None
+    }
+
+    /// One control step: physics with the current action, the next observation, the recorded
+    /// step; the episode's end if the task ended it.
+    async fn step(
+        &mut self,
+        env: &mut dyn Env,
+        ch: &Channels,
+    ) -> Result<Option<(EpisodeEnd, bool)>, WorkerError> {
+        let current = self.current.as_ref();
+        let result = env.step(current.map(|c| &c.applied))?;
         let wall = unix_now_ns();
         let next_frames = render(env);
         let done = result.terminated || result.truncated;
-        let step_index = steps.len() as u32;
-        last_obs = Observation {
-            session_id: sid.to_string(),
-            episode_id: episode_id.clone(),
+        let step_index = self.steps.len() as u32;
+        self.last_obs = Observation {
+            session_id: self.sid.to_string(),
+            episode_id: self.id.clone(),
             step: step_index + 1,
-            last_action_seq: current.as_ref().map(|c| c.action.seq),
+            last_action_seq: current.map(|c| c.action.seq),
             episode_time_s: result.observed.sim_time_s,
             worker_wall_ns: wall,
             state: result.observed.state.clone(),
@@ -939,42 +970,98 @@ async fn run_episode(
             done,
             objects: result.observed.objects.clone(),
         };
-        publish_obs(&ch.obs, last_obs.clone()).await;
-        steps.push(Step {
-            episode_id: episode_id.clone(),
-            task_id: a.task_id.clone(),
+        publish_obs(&ch.obs, self.last_obs.clone()).await;
+        let before = std::mem::replace(&mut self.observed, result.observed);
+        self.steps.push(Step {
+            episode_id: self.id.clone(),
+            task_id: self.ctx.open.assignment.task_id.clone(),
             index: step_index,
             times: StepTimes {
-                sim_time_s: result.observed.sim_time_s,
+                sim_time_s: self.observed.sim_time_s,
                 worker_wall_ns: wall,
-                operator_sent_ns: current.as_ref().map(|c| c.action.sent_at_ns),
-                worker_received_ns: current.as_ref().map(|c| c.received_ns),
+                operator_sent_ns: current.map(|c| c.action.sent_at_ns),
+                worker_received_ns: current.map(|c| c.received_ns),
             },
             state: before.state,
             gripper: before.gripper,
-            action_commanded: current.as_ref().map(|c| c.action.payload.clone()),
-            action_seq: current.as_ref().map(|c| c.action.seq),
-            action_executed: result.executed.clone(),
+            action_commanded: current.map(|c| c.action.payload.clone()),
+            action_seq: current.map(|c| c.action.seq),
+            action_executed: result.executed,
             reward: result.reward,
             success: result.success,
-            images: std::mem::replace(&mut frames, next_frames),
+            images: std::mem::replace(&mut self.frames, next_frames),
             objects: before.objects,
         });
-        observed = result.observed;
-        last_success = result.success;
-        if done {
-            let outcome = if result.success {
-                EpisodeOutcome::Success
-            } else if result.terminated {
-                EpisodeOutcome::Failure
-            } else {
-                EpisodeOutcome::Truncated
-            };
-            return Ok((
-                EpisodeEnd::Finished(finish(steps, result.success, outcome)),
-                end_session,
-            ));
+        self.last_success = result.success;
+        if !done {
+            return Ok(None);
         }
+        let outcome = if result.success {
+            EpisodeOutcome::Success
+        } else if result.terminated {
+            EpisodeOutcome::Failure
+        } else {
+            EpisodeOutcome::Truncated
+        };
+        Ok(Some(self.finish(result.success, outcome)))
+    }
+
+    /// The one way an episode is thrown away: announced as aborted when `announce` says so,
+    /// then returned unrecorded.
+    async fn abort(&self, ch: &Channels, reason: &str, announce: Announce) -> (EpisodeEnd, bool) {
+        let steps = self.steps.len() as u32;
+        if announce == Announce::Yes {
+            event(
+                &ch.events,
+                self.sid,
+                SessionEventKind::EpisodeEnded {
+                    episode_id: self.id.clone(),
+                    outcome: EpisodeOutcome::Aborted,
+                    steps,
+                },
+            )
+            .await;
+        }
+        (
+            EpisodeEnd::Aborted {
+                reason: reason.into(),
+                steps,
+            },
+            false,
+        )
+    }
+
+    /// The recorded episode. `EpisodeEnded` is announced by the caller once the episode is in
+    /// the spool.
+    fn finish(&mut self, success: bool, outcome: EpisodeOutcome) -> (EpisodeEnd, bool) {
+        let a = &self.ctx.open.assignment;
+        let steps = std::mem::take(&mut self.steps);
+        let meta = EpisodeMeta {
+            episode_id: self.id.clone(),
+            task_id: a.task_id.clone(),
+            operator_id: a.operator_id.clone(),
+            proficiency: self.ctx.open.proficiency.clone(),
+            embodiment: self.spec.embodiment.clone(),
+            instruction: self.spec.instruction.clone(),
+            control_rate_hz: a.control_rate_hz,
+            seed: self.seed,
+            success,
+            outcome,
+            length: steps.len() as u32,
+            started_at_ns: self.started_at_ns,
+            ended_at_ns: unix_now_ns(),
+            session_id: self.sid.to_string(),
+            worker_id: self.ctx.worker_id.clone(),
+            software_version: corral_wire::SOFTWARE_VERSION.to_string(),
+            joint_names: self.spec.joint_names.clone(),
+            action_space: self.spec.action_space.clone(),
+            env_config: self.config_json.clone(),
+            lockstep: a.lockstep,
+        };
+        (
+            EpisodeEnd::Finished(Box::new(EpisodeRecord { meta, steps })),
+            self.end_session,
+        )
     }
 }
 
