@@ -6,7 +6,8 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Args;
-use corral_dataset::audit::{AuditOptions, AuditPlan, FlagRatios, PlanCountMode, PlanLine};
+use corral_coordinator::{Plan, PlanFile};
+use corral_dataset::audit::{AuditOptions, FlagRatios};
 
 /// `corral dataset audit DIR [--json] [--html REPORT.html] [--plan plan.toml]`.
 #[derive(Debug, Args)]
@@ -50,28 +51,9 @@ pub struct AuditArgs {
     pub min_episodes: usize,
 }
 
-/// Reads the plan with the coordinator's own parser and validation, keeping what the audit
-/// needs.
-fn load_plan(path: &std::path::Path) -> anyhow::Result<AuditPlan> {
-    let plan = corral_coordinator::Plan::load(path)
-        .with_context(|| format!("while reading the plan {}", path.display()))?;
-    Ok(AuditPlan {
-        count: match plan.count {
-            corral_coordinator::PlanCount::Successes => PlanCountMode::Successes,
-            corral_coordinator::PlanCount::Committed => PlanCountMode::Committed,
-        },
-        lines: plan
-            .rows
-            .iter()
-            .map(|r| PlanLine {
-                task_id: r.task_id.clone(),
-                embodiment: r.embodiment.clone(),
-                target: r.target,
-                min_operators: r.min_operators,
-                max_share: r.max_share,
-            })
-            .collect(),
-    })
+/// Reads the plan with the coordinator's own parser and validation.
+fn load_plan(path: &std::path::Path) -> anyhow::Result<Plan> {
+    Plan::load(path).with_context(|| format!("while reading the plan {}", path.display()))
 }
 
 /// A progress bar on stderr, hidden when stderr is not a terminal.

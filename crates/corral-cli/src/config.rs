@@ -6,7 +6,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use corral_bus::{BusConfig, Mode};
-use corral_coordinator::{CoordinatorConfig, LimitsConfig, OperatorEntry, Plan, SimplePlan};
+use corral_coordinator::{
+    CoordinatorConfig, LimitsConfig, OperatorEntry, Plan, PlanFile, SimplePlan,
+};
 use serde::Deserialize;
 
 use crate::args::{ArchiverArgs, BusArgs, CoordinatorArgs, RouterArgs, TeleopArgs, WorkerArgs};

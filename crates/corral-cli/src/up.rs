@@ -481,6 +481,7 @@ fn random_token(i: u32) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use corral_coordinator::PlanFile;
 
     #[test]
     fn the_plan_spreads_the_total_over_tasks() {

@@ -65,3 +65,19 @@ pub enum CoordinatorError {
     #[error("the OS gave no random bytes for a token salt: {0}")]
     Random(String),
 }
+
+impl From<corral_plan::PlanError> for CoordinatorError {
+    fn from(e: corral_plan::PlanError) -> CoordinatorError {
+        match e {
+            corral_plan::PlanError::Invalid {
+                origin,
+                line,
+                message,
+            } => CoordinatorError::Plan {
+                origin,
+                line,
+                message,
+            },
+        }
+    }
+}

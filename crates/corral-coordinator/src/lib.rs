@@ -71,11 +71,12 @@ use corral_wire::worker_to_teleop::{SessionEvent, SessionEventKind};
 use tokio::sync::watch;
 
 pub use clock::{Clock, ManualClock, SystemClock};
+pub use corral_plan::{DEFAULT_MAX_SHARE, Plan, PlanCount, PlanRow, PlanTask, SimplePlan};
 pub use dashboard::serve as serve_dashboard;
 pub use error::CoordinatorError;
 pub use guard::{ArchiverTrust, Refusals};
 pub use limits::LimitsConfig;
-pub use plan::{DEFAULT_MAX_SHARE, Plan, PlanCount, PlanRow, PlanTask, SimplePlan};
+pub use plan::{PlanFile, env_options};
 pub use registry::{
     OperatorEntry, SALT_LEN, TOKEN_CONTEXT, TokenHash, hash_token, hash_token_random,
 };

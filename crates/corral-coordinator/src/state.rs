@@ -14,9 +14,9 @@ use corral_wire::worker_to_coordinator::{EpisodeReport, WorkerHello};
 
 use crate::CoordinatorError;
 use crate::limits::{self, Admission, Interval, LimitsConfig};
-use crate::plan::{Plan, PlanCount, PlanRow};
 use crate::registry::Registry;
 use crate::store::{EpisodeRow, EpisodeVerdict, SessionEnd, SessionRow, Store};
+use corral_plan::{Plan, PlanCount, PlanRow};
 
 /// How far back operators' session history is loaded and kept (enough for the daily cap).
 const HISTORY_NS: u64 = 2 * 86_400 * 1_000_000_000;

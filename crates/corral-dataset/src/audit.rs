@@ -48,6 +48,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::fmt;
 use std::path::Path;
 
+use corral_plan::{Plan, PlanCount, PlanRow};
 use corral_wire::record::{ActionKind, ActionSpace, EpisodeOutcome};
 use corral_wire::teleop_to_worker::ActionPayload;
 use corral_wire::worker_to_archiver::EpisodeRecord;
@@ -243,40 +244,6 @@ impl Default for QualityWeights {
             idle_share: 0.15,
         }
     }
-}
-
-/// What counts towards a plan line's target (mirrors the coordinator's plan `count`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum PlanCountMode {
-    /// Successful, non-aborted episodes.
-    Successes,
-    /// Every non-aborted episode.
-    Committed,
-}
-
-/// One line of a collection plan, as the audit needs it.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct PlanLine {
-    /// Task id.
-    pub task_id: String,
-    /// Embodiment.
-    pub embodiment: String,
-    /// Episodes wanted (counted per [`AuditPlan::count`]).
-    pub target: u32,
-    /// Distinct operators that must contribute.
-    pub min_operators: u32,
-    /// Largest share of the line one operator may collect, in (0, 1].
-    pub max_share: f64,
-}
-
-/// A collection plan, as the audit needs it (the CLI converts `config/plan.toml`).
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct AuditPlan {
-    /// What counts towards targets.
-    pub count: PlanCountMode,
-    /// The lines, in file order.
-    pub lines: Vec<PlanLine>,
 }
 
 /// A closed interval `[low, high]`.
@@ -907,8 +874,9 @@ pub struct Outlier {
 /// Progress of one plan line.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct PlanProgress {
-    /// The line.
-    pub line: PlanLine,
+    /// The line (in JSON: its task, embodiment, target, `min_operators` and `max_share`).
+    #[serde(serialize_with = "plan_line_json")]
+    pub line: PlanRow,
     /// Episodes that count towards the target (per the plan's count mode).
     pub counted: u64,
     /// Successful non-aborted episodes.
@@ -923,11 +891,31 @@ pub struct PlanProgress {
     pub complete: bool,
 }
 
+/// What a report says of a plan line: the fields the audit measures against.
+fn plan_line_json<S: serde::Serializer>(line: &PlanRow, s: S) -> Result<S::Ok, S::Error> {
+    #[derive(Serialize)]
+    struct Line<'a> {
+        task_id: &'a str,
+        embodiment: &'a str,
+        target: u32,
+        min_operators: u32,
+        max_share: f64,
+    }
+    Line {
+        task_id: &line.task_id,
+        embodiment: &line.embodiment,
+        target: line.target,
+        min_operators: line.min_operators,
+        max_share: line.max_share,
+    }
+    .serialize(s)
+}
+
 /// The plan section of a report.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct PlanReport {
     /// What counts towards targets.
-    pub count: PlanCountMode,
+    pub count: PlanCount,
     /// One entry per plan line, in plan order.
     pub lines: Vec<PlanProgress>,
     /// Task × embodiment pairs in the dataset that no plan line names.
@@ -1215,8 +1203,8 @@ fn operator_row(operator_id: &str, episodes: &[&EpisodeMetrics]) -> OperatorRow 
     }
 }
 
-fn counts_for_plan(e: &EpisodeMetrics, count: PlanCountMode) -> bool {
-    e.outcome != EpisodeOutcome::Aborted && (count == PlanCountMode::Committed || e.success)
+fn counts_for_plan(e: &EpisodeMetrics, count: PlanCount) -> bool {
+    e.outcome != EpisodeOutcome::Aborted && (count == PlanCount::Committed || e.success)
 }
 
 /// Audits measured episodes. Pure: the same input gives the same report.
@@ -1224,7 +1212,7 @@ pub fn audit(
     dataset: &str,
     episodes: Vec<EpisodeMetrics>,
     options: &AuditOptions,
-    plan: Option<&AuditPlan>,
+    plan: Option<&Plan>,
 ) -> AuditReport {
     let mut by_operator: BTreeMap<&str, Vec<&EpisodeMetrics>> = BTreeMap::new();
     let mut by_group: BTreeMap<(&str, &str), Vec<&EpisodeMetrics>> = BTreeMap::new();
@@ -1242,7 +1230,7 @@ pub fn audit(
 
     let plan_share = |task: &str, embodiment: &str| {
         plan.and_then(|p| {
-            p.lines
+            p.rows
                 .iter()
                 .find(|l| l.task_id == task && l.embodiment == embodiment)
                 .map(|l| l.max_share)
@@ -1371,12 +1359,9 @@ pub fn audit(
     }
 }
 
-fn plan_report(
-    plan: &AuditPlan,
-    by_group: &BTreeMap<(&str, &str), Vec<&EpisodeMetrics>>,
-) -> PlanReport {
+fn plan_report(plan: &Plan, by_group: &BTreeMap<(&str, &str), Vec<&EpisodeMetrics>>) -> PlanReport {
     let lines = plan
-        .lines
+        .rows
         .iter()
         .map(|line| {
             let list = by_group
@@ -1397,11 +1382,11 @@ fn plan_report(
                 counted: n,
                 successful: list
                     .iter()
-                    .filter(|e| counts_for_plan(e, PlanCountMode::Successes))
+                    .filter(|e| counts_for_plan(e, PlanCount::Successes))
                     .count() as u64,
                 committed: list
                     .iter()
-                    .filter(|e| counts_for_plan(e, PlanCountMode::Committed))
+                    .filter(|e| counts_for_plan(e, PlanCount::Committed))
                     .count() as u64,
                 operators,
                 top_share: share(top(&per_operator).1, n),
@@ -1413,7 +1398,7 @@ fn plan_report(
         .keys()
         .filter(|(task, embodiment)| {
             !plan
-                .lines
+                .rows
                 .iter()
                 .any(|l| l.task_id == *task && l.embodiment == *embodiment)
         })
@@ -1475,7 +1460,7 @@ fn validation_summary(episodes: &[EpisodeMetrics]) -> ValidationSummary {
 pub fn audit_dir(
     path: &Path,
     options: &AuditOptions,
-    plan: Option<&AuditPlan>,
+    plan: Option<&Plan>,
     mut progress: impl FnMut(u64, u64),
 ) -> Result<AuditReport, DatasetError> {
     let reader = DatasetReader::open(path)?;
@@ -1854,8 +1839,8 @@ impl fmt::Display for AuditReport {
 
         if let Some(plan) = &self.plan {
             let mode = match plan.count {
-                PlanCountMode::Successes => "successful episodes",
-                PlanCountMode::Committed => "committed episodes",
+                PlanCount::Successes => "successful episodes",
+                PlanCount::Committed => "committed episodes",
             };
             writeln!(
                 f,

@@ -4,7 +4,7 @@
 use std::time::{Duration, Instant};
 
 use corral_bus::{AliveToken, Bus, BusConfig, keys};
-use corral_coordinator::{CoordinatorConfig, OperatorEntry, Plan};
+use corral_coordinator::{CoordinatorConfig, OperatorEntry, Plan, PlanFile};
 use corral_test_support::{free_endpoint, within};
 use corral_wire::Message;
 use corral_wire::coordinator_to_worker::OpenSessionReply;

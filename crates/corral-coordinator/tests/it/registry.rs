@@ -6,7 +6,7 @@
 use std::time::Duration;
 
 use corral_bus::{Bus, BusConfig, keys};
-use corral_coordinator::{CoordinatorConfig, Plan, RegistryFile};
+use corral_coordinator::{CoordinatorConfig, Plan, PlanFile, RegistryFile};
 use corral_test_support::{free_endpoint, within};
 use corral_wire::Message;
 use corral_wire::coordinator_to_worker::{CloseSession, OpenSessionReply};

@@ -5,7 +5,7 @@
 use std::time::Duration;
 
 use corral_bus::{Bus, BusConfig, keys};
-use corral_coordinator::{CoordinatorConfig, OperatorEntry, Plan};
+use corral_coordinator::{CoordinatorConfig, OperatorEntry, Plan, PlanFile};
 use corral_test_support::{free_endpoint, within};
 use corral_wire::Message;
 use corral_wire::coordinator_to_client::Status;

@@ -13,7 +13,7 @@ use std::fmt::Write as _;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use super::{AuditReport, EpisodeMetrics, Metric, PlanCountMode};
+use super::{AuditReport, EpisodeMetrics, Metric, PlanCount};
 use crate::DatasetError;
 
 /// Plot size, pixels.
@@ -547,8 +547,8 @@ pub fn render_html(report: &AuditReport) -> Result<String, DatasetError> {
 
     if let Some(plan) = &report.plan {
         let mode = match plan.count {
-            PlanCountMode::Successes => "successful episodes",
-            PlanCountMode::Committed => "committed episodes",
+            PlanCount::Successes => "successful episodes",
+            PlanCount::Committed => "committed episodes",
         };
         let _ = write!(
             out,

@@ -6,10 +6,11 @@
 use std::collections::BTreeMap;
 
 use corral_dataset::audit::{
-    AuditOptions, AuditPlan, BiasKind, EpisodeMetrics, Metric, PlanCountMode, PlanLine, audit,
-    audit_dir, render_html, robust_z_scores, wilson_interval,
+    AuditOptions, BiasKind, EpisodeMetrics, Metric, audit, audit_dir, render_html, robust_z_scores,
+    wilson_interval,
 };
 use corral_dataset::{CommitTags, DatasetWriter, Validation, WriterOptions};
+use corral_plan::{Plan, PlanCount, PlanRow};
 use corral_wire::record::{ActionKind, ActionSpace, EpisodeOutcome};
 use corral_wire::teleop_to_worker::ActionPayload;
 use corral_wire::worker_to_archiver::EpisodeRecord;
@@ -209,15 +210,17 @@ fn single_operator_task_and_dominant_share_are_flagged() {
     assert_eq!(tasks, vec!["solo"]);
 
     // A plan line's max_share replaces the default for that line only.
-    let plan = AuditPlan {
-        count: PlanCountMode::Committed,
-        lines: vec![PlanLine {
+    let plan = Plan {
+        count: PlanCount::Committed,
+        rows: vec![PlanRow {
             task_id: "fair".into(),
             embodiment: "pendulum".into(),
             target: 4,
             min_operators: 2,
             max_share: 0.4,
+            ..PlanRow::simple("", "", 0, 1.0)
         }],
+        ..Plan::default()
     };
     let report = audit("mem", metrics, &loose, Some(&plan));
     let fair = report
@@ -309,22 +312,24 @@ fn plan_completion_counts_per_mode_and_operators() {
     ];
     episodes[5].meta.outcome = EpisodeOutcome::Aborted;
     let metrics: Vec<EpisodeMetrics> = episodes.iter().map(EpisodeMetrics::from_record).collect();
-    let line = |target, min_operators| PlanLine {
+    let line = |target, min_operators| PlanRow {
         task_id: "swing".into(),
         embodiment: "pendulum".into(),
         target,
         min_operators,
         max_share: 0.5,
+        ..PlanRow::simple("", "", 0, 1.0)
     };
-    let plan = AuditPlan {
-        count: PlanCountMode::Successes,
-        lines: vec![
+    let plan = Plan {
+        count: PlanCount::Successes,
+        rows: vec![
             line(4, 3),
-            PlanLine {
+            PlanRow {
                 task_id: "absent".into(),
                 ..line(2, 1)
             },
         ],
+        ..Plan::default()
     };
     let report = audit(
         "mem",
@@ -355,9 +360,10 @@ fn plan_completion_counts_per_mode_and_operators() {
     assert!(text.contains("4/4") && text.contains("2/3"), "{text}");
 
     // Counting every committed (non-aborted) episode, with two operators required: complete.
-    let plan = AuditPlan {
-        count: PlanCountMode::Committed,
-        lines: vec![line(5, 2)],
+    let plan = Plan {
+        count: PlanCount::Committed,
+        rows: vec![line(5, 2)],
+        ..Plan::default()
     };
     let report = audit("mem", metrics, &AuditOptions::default(), Some(&plan));
     let swing = &report.plan.as_ref().unwrap().lines[0];
@@ -537,15 +543,17 @@ fn html_report_is_well_formed_self_contained_and_names_every_operator() {
         }
     }
     let path = write(dir.path(), &episodes);
-    let plan = AuditPlan {
-        count: PlanCountMode::Successes,
-        lines: vec![PlanLine {
+    let plan = Plan {
+        count: PlanCount::Successes,
+        rows: vec![PlanRow {
             task_id: "swing".into(),
             embodiment: "pendulum".into(),
             target: 6,
             min_operators: 3,
             max_share: 0.4,
+            ..PlanRow::simple("", "", 0, 1.0)
         }],
+        ..Plan::default()
     };
     let report = audit_dir(&path, &AuditOptions::default(), Some(&plan), |_, _| {}).unwrap();
     let html = render_html(&report).unwrap();
