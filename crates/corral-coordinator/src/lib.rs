@@ -29,7 +29,7 @@
 //!
 //! ```no_run
 //! # async fn demo() -> Result<(), corral_coordinator::CoordinatorError> {
-//! use corral_coordinator::{run, CoordinatorConfig, OperatorEntry, Plan};
+//! use corral_coordinator::{run, CoordinatorConfig, OperatorEntry, Plan, PlanFile};
 //! let plan = Plan::load(std::path::Path::new("config/plan.toml"))?;
 //! let mut config = CoordinatorConfig::new(
 //!     corral_bus::BusConfig::client(vec!["tcp/127.0.0.1:7447".into()]),
