@@ -395,12 +395,12 @@ pub enum BenchWhich {
         tasks: Vec<String>,
     },
     /// Session density: how many sessions one worker process sustains at the control rate.
-    Sim(crate::bench_sim::SimArgs),
+    Sim(corral_bench::sim::SimArgs),
     /// Behaviour-cloning training steps/s on the CPU (candle) vs a plain-Rust MLP, same batch.
-    Bc(crate::bench_bc::BcBenchArgs),
+    Bc(corral_bench::bc::BcBenchArgs),
     /// Export throughput to LeRobot and robomimic (frames/s) next to reading the source.
-    Export(crate::bench_export::ExportBenchArgs),
+    Export(corral_bench::export::ExportBenchArgs),
     /// The operator's round trip, key → frame, for the direct client and through the web
     /// gateway, next to raw Zenoh ping-pong.
-    Teleop(crate::bench_teleop::BenchTeleopArgs),
+    Teleop(corral_bench::teleop::BenchTeleopArgs),
 }

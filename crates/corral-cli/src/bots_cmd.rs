@@ -117,7 +117,7 @@ pub async fn run(args: BotsArgs, file: &FileConfig) -> anyhow::Result<()> {
             _ => bus.clone(),
         };
         let mut cfg = corral_teleop::BotConfig::new(id, token, bus);
-        cfg.profile = crate::up::profile_for(i);
+        cfg.profile = corral_stack::profile_for(i);
         cfg.seed = i as u64 + 1;
         cfg.episodes = args.episodes;
         cfg.join_timeout = Duration::from_secs(args.join_timeout_s);

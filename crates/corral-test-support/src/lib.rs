@@ -1,6 +1,7 @@
 //! Test support shared by corral's integration and end-to-end tests: a timeout on every await,
-//! free loopback endpoints, and [`LocalStack`], which wires a router, coordinator, archiver and
-//! workers together in-process on an ephemeral port, each role with its own Zenoh session.
+//! free loopback endpoints, and [`LocalStack`], a thin test wrapper over `corral_stack::Stack`
+//! (router, coordinator, archiver and workers in-process on an ephemeral port, each role with
+//! its own Zenoh session) that panics instead of returning errors.
 //!
 //! ```no_run
 //! # async fn demo() {
@@ -22,13 +23,12 @@ use std::future::Future;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use corral_bus::{Bus, BusConfig};
-use corral_coordinator::{
-    CoordinatorConfig, LimitsConfig, OperatorEntry, Plan, PlanTask, Progress, SimplePlan,
-};
+use corral_bus::BusConfig;
+use corral_coordinator::{LimitsConfig, OperatorEntry, Plan, PlanTask, Progress, SimplePlan};
+use corral_stack::Stack;
 use tokio::sync::watch;
-use tokio::task::JoinHandle;
-use tokio_util::sync::CancellationToken;
+
+pub use corral_stack::StackReport;
 
 /// Awaits `fut` for at most `secs` seconds; panics naming `what` if it takes longer, so a hung
 /// test fails with a reason instead of eating CI.
@@ -42,16 +42,6 @@ pub async fn within<F: Future>(secs: u64, what: &str, fut: F) -> F::Output {
 /// A free TCP endpoint on loopback.
 pub fn free_endpoint() -> String {
     corral_bus::free_tcp_endpoint().expect("a free loopback port")
-}
-
-/// A client of `endpoint`, over mutual TLS as `identity` when `tls` holds the certificates.
-fn client_config(endpoint: &str, tls: Option<&Path>, identity: &str) -> BusConfig {
-    let mut config = BusConfig::client(vec![endpoint.to_string()]);
-    config.tls = tls.map(|dir| corral_bus::TlsConfig {
-        dir: dir.to_path_buf(),
-        identity: identity.to_string(),
-    });
-    config
 }
 
 /// What to start.
@@ -138,64 +128,15 @@ pub struct LocalStack {
     pub tls: Option<PathBuf>,
     /// The coordinator's and the archiver's keys (every role pins them).
     pub keys: corral_wire::auth::EmbeddedKeys,
-    router: Bus,
-    stop_workers: CancellationToken,
-    stop_roles: CancellationToken,
-    stop_archiver: CancellationToken,
-    coordinator: JoinHandle<Result<Progress, corral_coordinator::CoordinatorError>>,
-    workers: Vec<JoinHandle<Result<corral_worker::WorkerReport, corral_worker::WorkerError>>>,
-    archiver: JoinHandle<Result<corral_archiver::ArchiverReport, corral_archiver::ArchiverError>>,
     /// Plan progress, updated by the coordinator.
     pub progress: watch::Receiver<Progress>,
-}
-
-/// What the roles reported when stopped.
-#[derive(Debug)]
-pub struct StackReport {
-    /// Coordinator's final progress.
-    pub progress: Progress,
-    /// Per worker.
-    pub workers: Vec<corral_worker::WorkerReport>,
-    /// Archiver.
-    pub archiver: corral_archiver::ArchiverReport,
+    stack: Stack,
 }
 
 impl LocalStack {
     /// Starts router, archiver, coordinator and workers; returns once the coordinator knows
     /// every worker.
     pub async fn start(options: StackOptions) -> LocalStack {
-        let mut endpoint = free_endpoint();
-        let mut router_config = BusConfig::router(vec![endpoint.clone()]);
-        if let Some(dir) = &options.tls {
-            // The certificate names the router `localhost`.
-            endpoint = endpoint.replace("tcp/127.0.0.1:", "tls/localhost:");
-            router_config.listen = vec![endpoint.clone()];
-            router_config.tls = Some(corral_bus::TlsConfig {
-                dir: dir.clone(),
-                identity: "router".into(),
-            });
-            router_config.access_control = Some(corral_bus::Identities {
-                operators: options
-                    .operators
-                    .iter()
-                    .map(|(id, _, _)| id.clone())
-                    .collect(),
-                workers: options.workers.clone(),
-            });
-        }
-        let router = Bus::open(&router_config).await.unwrap();
-        let keys = corral_wire::auth::EmbeddedKeys::generate().unwrap();
-        let as_role = |identity: &str| client_config(&endpoint, options.tls.as_deref(), identity);
-        let client = as_role("coordinator");
-        let stop_workers = CancellationToken::new();
-        let stop_roles = CancellationToken::new();
-        let stop_archiver = CancellationToken::new();
-        let archiver = tokio::spawn(corral_archiver::run(
-            corral_archiver::ArchiverConfig::new(as_role("archiver"), options.out.clone())
-                .embedded(&keys),
-            stop_archiver.clone().cancelled_owned(),
-        ));
-        let (tx, progress) = watch::channel(Progress::default());
         let operators = options
             .operators
             .iter()
@@ -217,55 +158,29 @@ impl LocalStack {
                     .collect(),
             })
         });
-        let mut config = CoordinatorConfig::new(client, operators, plan);
-        config.embedded(&keys);
-        config.episodes_per_session = options.episodes_per_session;
-        config.lockstep = options.lockstep;
-        config.limits = options.limits;
-        config.state_path = options.state_path.clone();
-        let coordinator = tokio::spawn(corral_coordinator::run(
-            config,
-            stop_roles.clone().cancelled_owned(),
-            Some(tx),
-        ));
-        let workers = options
-            .workers
-            .iter()
-            .map(|id| {
-                // Each worker presents its own certificate under TLS.
-                let identity = corral_bus::security::worker_identity(id);
-                let mut cfg = corral_worker::WorkerConfig::new(id, as_role(&identity));
-                cfg.capacity = options.capacity;
-                cfg.embedded(&keys);
-                cfg.abandon_grace = options.abandon_grace;
-                tokio::spawn(corral_worker::run(
-                    cfg,
-                    stop_workers.clone().cancelled_owned(),
-                ))
-            })
-            .collect();
-        let mut stack = LocalStack {
-            endpoint,
+        let mut stack = Stack::start(corral_stack::StackOptions {
             tls: options.tls.clone(),
-            keys,
-            router,
-            stop_workers,
-            stop_roles,
-            stop_archiver,
-            coordinator,
-            workers,
-            archiver,
-            progress,
-        };
-        let n = options.workers.len() as u32;
-        within(
-            20,
-            "workers registering with the coordinator",
-            stack.progress.wait_for(|p| p.workers >= n),
-        )
+            operators,
+            limits: options.limits,
+            state_path: options.state_path.clone(),
+            episodes_per_session: options.episodes_per_session,
+            lockstep: options.lockstep,
+            workers: options.workers.clone(),
+            capacity: options.capacity,
+            abandon_grace: Some(options.abandon_grace),
+            ..corral_stack::StackOptions::new(options.out.clone(), plan)
+        })
         .await
         .unwrap();
-        stack
+        let n = options.workers.len() as u32;
+        stack.workers_ready(n, 20).await.unwrap();
+        LocalStack {
+            endpoint: stack.endpoint.clone(),
+            tls: stack.tls.clone(),
+            keys: stack.keys.clone(),
+            progress: stack.progress.clone(),
+            stack,
+        }
     }
 
     /// A client bus config pointing at this stack's router. Over TLS it presents the
@@ -276,38 +191,24 @@ impl LocalStack {
 
     /// A client bus config presenting `identity`'s certificate (plain TCP without TLS).
     pub fn client_as(&self, identity: &str) -> BusConfig {
-        client_config(&self.endpoint, self.tls.as_deref(), identity)
+        self.stack.client_as(identity)
     }
 
     /// Waits until at least `n` episodes are committed and counted.
     pub async fn wait_committed(&mut self, n: u32, secs: u64) -> Progress {
+        // The stack's own limit is a second longer, so that `within` names what hung.
         within(
             secs,
             &format!("{n} episodes committed"),
-            self.progress.wait_for(|p| p.total_committed() >= n),
+            self.stack.wait_committed(n, secs + 1),
         )
         .await
         .unwrap()
-        .clone()
     }
 
     /// Stops the workers (they deliver and report what they hold), the coordinator, then the
     /// archiver; returns what they reported.
     pub async fn stop(self) -> StackReport {
-        self.stop_workers.cancel();
-        let mut workers = Vec::new();
-        for w in self.workers {
-            workers.push(w.await.unwrap().unwrap());
-        }
-        self.stop_roles.cancel();
-        let progress = self.coordinator.await.unwrap().unwrap();
-        self.stop_archiver.cancel();
-        let archiver = self.archiver.await.unwrap().unwrap();
-        self.router.close().await;
-        StackReport {
-            progress,
-            workers,
-            archiver,
-        }
+        self.stack.stop().await.unwrap()
     }
 }

@@ -22,7 +22,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use anyhow::Context;
+use crate::Context;
 use corral_dataset::{DatasetWriter, WriterOptions};
 use corral_wire::record::{
     CameraImage, EpisodeMeta, EpisodeOutcome, ImageEncoding, RobotState, Step, StepTimes,
@@ -56,7 +56,7 @@ fn bench_key(seed: u8) -> corral_wire::auth::SigningKey {
 
 /// The `provenance` tag the archiver would store for `episode`: a grant of its session for its
 /// tags, the worker's statement, the worker's key list and the receipt.
-fn bench_provenance(episode: &EpisodeRecord) -> anyhow::Result<String> {
+fn bench_provenance(episode: &EpisodeRecord) -> crate::Result<String> {
     use corral_wire::auth::{CommitReceipt, SessionGrant, parse_key};
     use corral_wire::provenance::{EpisodeStatement, WorkerKey, WorkerKeyList, episode_index};
     let m = &episode.meta;
@@ -127,7 +127,7 @@ fn per_s(count: usize, elapsed: Duration) -> f64 {
     n / elapsed.as_secs_f64().max(1e-9)
 }
 
-fn dir_bytes(dir: &Path) -> anyhow::Result<u64> {
+fn dir_bytes(dir: &Path) -> crate::Result<u64> {
     let mut total = 0;
     for entry in
         std::fs::read_dir(dir).with_context(|| format!("while listing {}", dir.display()))?
@@ -138,7 +138,7 @@ fn dir_bytes(dir: &Path) -> anyhow::Result<u64> {
     Ok(total)
 }
 
-fn shard_files(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
+fn shard_files(dir: &Path) -> crate::Result<Vec<PathBuf>> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
         .with_context(|| format!("while listing {}", dir.display()))?
         .filter_map(Result::ok)
@@ -151,7 +151,7 @@ fn shard_files(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
 
 /// Simulates one pendulum episode of `steps` steps under a smooth torque, with the front camera
 /// rendered on every step. Resets (new seed) if the simulator ends the episode early.
-fn simulate(index: usize, steps: usize) -> anyhow::Result<EpisodeRecord> {
+fn simulate(index: usize, steps: usize) -> crate::Result<EpisodeRecord> {
     let task = corral_sim::PENDULUM_SWINGUP;
     let mut env = corral_sim::make_env(task).context("while creating the simulator")?;
     let spec = env.spec().clone();
@@ -242,7 +242,7 @@ fn simulate(index: usize, steps: usize) -> anyhow::Result<EpisodeRecord> {
 }
 
 /// Decodes an RGB8 PNG to its raw bytes.
-fn decode_png(data: &[u8]) -> anyhow::Result<Vec<u8>> {
+fn decode_png(data: &[u8]) -> crate::Result<Vec<u8>> {
     let mut reader = png::Decoder::new(std::io::Cursor::new(data))
         .read_info()
         .context("while decoding a frame")?;
@@ -259,7 +259,7 @@ fn decode_png(data: &[u8]) -> anyhow::Result<Vec<u8>> {
 
 /// The naive design: one JSON file per episode, frames decoded to raw RGB and written as number
 /// arrays; fsync per file. Returns (steps, bytes, time).
-fn naive_json(dir: &Path, episodes: &[EpisodeRecord]) -> anyhow::Result<(usize, u64, Duration)> {
+fn naive_json(dir: &Path, episodes: &[EpisodeRecord]) -> crate::Result<(usize, u64, Duration)> {
     std::fs::create_dir_all(dir).with_context(|| format!("while creating {}", dir.display()))?;
     // Decoding is the naive design's own input preparation (frames arrive raw there): not timed.
     let mut raw = Vec::with_capacity(episodes.len());
@@ -291,7 +291,7 @@ fn naive_json(dir: &Path, episodes: &[EpisodeRecord]) -> anyhow::Result<(usize, 
 }
 
 /// Writes `total` bytes sequentially in `chunks` equal parts, one fsync after each.
-fn raw_write(path: &Path, total: u64, chunks: usize) -> anyhow::Result<Duration> {
+fn raw_write(path: &Path, total: u64, chunks: usize) -> crate::Result<Duration> {
     let chunk = usize::try_from(total / chunks.max(1) as u64)
         .unwrap_or(usize::MAX)
         .max(1);
@@ -348,12 +348,12 @@ print(n, time.perf_counter() - t)
 }
 
 /// Runs every part and prints the figures and the summary.
-pub fn run(episodes: usize, steps_per_episode: usize) -> anyhow::Result<()> {
-    anyhow::ensure!(
+pub fn run(episodes: usize, steps_per_episode: usize) -> crate::Result<()> {
+    crate::ensure!(
         episodes >= 2,
         "--episodes must be at least 2 (merge needs two datasets)"
     );
-    anyhow::ensure!(
+    crate::ensure!(
         steps_per_episode >= 1,
         "--steps-per-episode must be at least 1"
     );
@@ -368,7 +368,7 @@ pub fn run(episodes: usize, steps_per_episode: usize) -> anyhow::Result<()> {
     result
 }
 
-fn run_in(tmp: &Path, episodes: usize, steps_per_episode: usize) -> anyhow::Result<()> {
+fn run_in(tmp: &Path, episodes: usize, steps_per_episode: usize) -> crate::Result<()> {
     let total_steps = episodes * steps_per_episode;
     println!(
         "corral bench dataset: {episodes} episodes × {steps_per_episode} steps = {total_steps} steps, \
@@ -601,7 +601,7 @@ fn run_in(tmp: &Path, episodes: usize, steps_per_episode: usize) -> anyhow::Resu
     let files: Vec<PathBuf> = halves
         .iter()
         .map(|h| shard_files(h))
-        .collect::<anyhow::Result<Vec<_>>>()?
+        .collect::<crate::Result<Vec<_>>>()?
         .into_iter()
         .flatten()
         .collect();
@@ -645,7 +645,7 @@ fn run_in(tmp: &Path, episodes: usize, steps_per_episode: usize) -> anyhow::Resu
         let report = corral_dataset::provenance::verify_dataset(half, &anchors)
             .with_context(|| format!("while verifying {}", half.display()))?;
         if let Some(bad) = report.failed().next() {
-            anyhow::bail!(
+            crate::bail!(
                 "episode {} fails verification: {:?}",
                 bad.episode_id,
                 bad.problems

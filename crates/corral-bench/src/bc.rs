@@ -8,7 +8,7 @@
 
 use std::time::Instant;
 
-use anyhow::Context;
+use crate::Context;
 use corral_bc::model::{Architecture, Mlp, RELU};
 use corral_bc::train::{FitOptions, Targets, TrainingData, fit};
 
@@ -35,12 +35,12 @@ pub struct BcBenchArgs {
     pub seconds: f64,
 }
 
-pub fn run(args: BcBenchArgs) -> anyhow::Result<()> {
+pub fn run(args: BcBenchArgs) -> crate::Result<()> {
     if args.batch_sizes.is_empty() || args.batch_sizes.contains(&0) {
-        anyhow::bail!("--batch-sizes: give at least one batch size, none 0");
+        crate::bail!("--batch-sizes: give at least one batch size, none 0");
     }
     if args.inputs == 0 || args.outputs == 0 || args.samples == 0 || args.hidden.contains(&0) {
-        anyhow::bail!("--inputs, --outputs, --samples and every --hidden width must be positive");
+        crate::bail!("--inputs, --outputs, --samples and every --hidden width must be positive");
     }
     let arch = Architecture {
         inputs: args.inputs,
@@ -138,7 +138,7 @@ fn candle_steps_per_s(
     data: &TrainingData,
     batch: usize,
     seconds: f64,
-) -> anyhow::Result<f64> {
+) -> crate::Result<f64> {
     let steps_per_epoch = data.len().div_ceil(batch);
     let model = Mlp::new(arch, 7)?;
     let options = |epochs| FitOptions {

@@ -5,10 +5,10 @@
 
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, bail};
+use crate::Context;
 use clap::Args;
 use corral_bus::{Bus, BusConfig};
-use corral_coordinator::{CoordinatorConfig, OperatorEntry};
+use corral_coordinator::OperatorEntry;
 use corral_gateway::probe::{Event, Probe};
 use corral_teleop::client::{ClientConfig, Frame, Input, Phase, drive};
 use corral_teleop::input::{Mapping, UiCommand};
@@ -47,11 +47,11 @@ struct Sample {
     step: u32,
 }
 
-pub async fn run(args: BenchTeleopArgs) -> anyhow::Result<()> {
+pub async fn run(args: BenchTeleopArgs) -> crate::Result<()> {
     let samples = args.samples.max(10);
     let code = browser_code(&args.key)
         .with_context(|| format!("--key {:?}: no browser key code for it", args.key))?;
-    let (action_bytes, obs_bytes) = crate::bench::payload_sizes(&args.task)?;
+    let (action_bytes, obs_bytes) = crate::rtt::payload_sizes(&args.task)?;
     let endpoint = corral_bus::free_tcp_endpoint()?;
     let router = Bus::open(&BusConfig::router(vec![endpoint.clone()])).await?;
     let client = || BusConfig::client(vec![endpoint.clone()]);
@@ -72,42 +72,27 @@ pub async fn run(args: BenchTeleopArgs) -> anyhow::Result<()> {
     b.close().await;
 
     // The system: archiver, coordinator (lockstep, no session limits), one worker.
-    let stop = CancellationToken::new();
-    let stop_worker = CancellationToken::new();
     let dir = std::env::temp_dir().join(format!("corral-bench-teleop-{}", std::process::id()));
     std::fs::create_dir_all(&dir).with_context(|| format!("while creating {}", dir.display()))?;
-    let plan = crate::up::plan_for(
-        &crate::up::task_mix(std::slice::from_ref(&args.task))?,
+    let plan = corral_stack::plan_for(
+        &corral_stack::task_mix(std::slice::from_ref(&args.task))?,
         1_000_000,
     )?;
-    let keys = corral_wire::auth::EmbeddedKeys::generate().context("while making keys")?;
-    let archiver = tokio::spawn(corral_archiver::run(
-        corral_archiver::ArchiverConfig::new(client(), dir.clone()).embedded(&keys),
-        stop.clone().cancelled_owned(),
-    ));
-    let operators = ["direct", "terminal", "web"]
+    let mut options = corral_stack::StackOptions::new(dir.clone(), plan);
+    options.operators = ["direct", "terminal", "web"]
         .iter()
         .map(|id| OperatorEntry::with_token(id, "bench", "better"))
         .collect::<Result<Vec<_>, _>>()?;
-    let mut ccfg = CoordinatorConfig::new(client(), operators, plan);
-    ccfg.episodes_per_session = 1000;
-    ccfg.lockstep = true;
-    ccfg.embedded(&keys);
-    ccfg.limits = corral_coordinator::LimitsConfig::UNLIMITED;
-    let coordinator = tokio::spawn(corral_coordinator::run(
-        ccfg,
-        stop.clone().cancelled_owned(),
-        None,
-    ));
-    let mut wcfg = corral_worker::WorkerConfig::new("bench-worker", client());
-    wcfg.embedded(&keys);
-    wcfg.capacity = 2;
-    let worker = tokio::spawn(corral_worker::run(
-        wcfg,
-        stop_worker.clone().cancelled_owned(),
-    ));
+    options.episodes_per_session = 1000;
+    options.lockstep = true;
+    options.limits = corral_coordinator::LimitsConfig::UNLIMITED;
+    options.workers = vec!["bench-worker".into()];
+    options.capacity = 2;
+    options.connect = Some(endpoint.clone());
+    let stack = corral_stack::Stack::start(options).await?;
     let mapping = Mapping::builtin();
 
+    let failed = stack.failed();
     let measured = async {
         // 2. The direct Zenoh client: an Input::Key into the driver → … → its Frame.
         let direct = direct_client(client(), &mapping, &args.key, samples, None)
@@ -125,18 +110,21 @@ pub async fn run(args: BenchTeleopArgs) -> anyhow::Result<()> {
         let web = web_client(client(), &mapping, code, samples)
             .await
             .context("web gateway")?;
-        anyhow::Ok((direct, terminal, web))
-    }
-    .await;
+        Ok::<_, crate::BenchError>((direct, terminal, web))
+    };
+    // A role failing stops the stack; `stop` returns its error.
+    let measured = tokio::select! {
+        measured = measured => Some(measured),
+        () = failed => None,
+    };
 
-    stop_worker.cancel();
-    let _ = worker.await;
-    stop.cancel();
-    let _ = coordinator.await;
-    let _ = archiver.await;
+    let stopped = stack.stop().await;
     router.close().await;
     let _ = std::fs::remove_dir_all(&dir);
-    let (direct, terminal, web) = measured?;
+    stopped?;
+    let (direct, terminal, web) = measured.ok_or(crate::BenchError::Invalid(
+        "the stack stopped before the measurement ended".into(),
+    ))??;
 
     let us = |v: &[Duration], p: f64| percentile(v, p).map_or(f64::NAN, |d| d.as_secs_f64() * 1e6);
     let row = |name: &str, v: &mut Vec<Duration>| {
@@ -227,7 +215,7 @@ async fn direct_client(
     key: &str,
     samples: usize,
     mut screen: Option<&mut ratatui::Terminal<ratatui::backend::TestBackend>>,
-) -> anyhow::Result<Vec<Sample>> {
+) -> crate::Result<Vec<Sample>> {
     let (inputs, inputs_rx) = mpsc::channel(64);
     let (frames_tx, mut frames) = watch::channel(Frame::default());
     inputs.send(Input::ReleaseEvents(true)).await?;
@@ -298,7 +286,7 @@ async fn web_client(
     mapping: &Mapping,
     code: String,
     samples: usize,
-) -> anyhow::Result<Vec<Sample>> {
+) -> crate::Result<Vec<Sample>> {
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
     let addr = listener.local_addr()?;
     let mut cfg = corral_gateway::GatewayConfig::new(bus, mapping.clone());
@@ -341,7 +329,7 @@ async fn web_client(
                             if head["acked"].as_u64().is_some_and(|a| a >= id) {
                                 let frame = t0.elapsed();
                                 decode_png(&image)?;
-                                return anyhow::Ok(Sample {
+                                return Ok::<_, crate::BenchError>(Sample {
                                     frame,
                                     decoded: t0.elapsed(),
                                     step: head["hud"]["step"].as_u64().unwrap_or(0) as u32,
@@ -363,7 +351,7 @@ async fn web_client(
         // The gateway ends the session and says so.
         while !matches!(probe.next().await?, Event::Notice { .. } | Event::Closed) {}
         out.drain(..WARMUP);
-        anyhow::Ok(out)
+        Ok::<_, crate::BenchError>(out)
     }
     .await;
     stop.cancel();
@@ -372,7 +360,7 @@ async fn web_client(
 }
 
 /// Decodes a PNG to its pixels, as the browser does before drawing.
-fn decode_png(bytes: &[u8]) -> anyhow::Result<()> {
+fn decode_png(bytes: &[u8]) -> crate::Result<()> {
     if bytes.is_empty() {
         bail!("the frame carries no image");
     }

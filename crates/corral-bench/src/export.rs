@@ -9,7 +9,7 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use anyhow::Context;
+use crate::Context;
 use clap::Args;
 use corral_dataset::{DatasetReader, DatasetWriter, WriterOptions};
 use corral_export::{LeRobotOptions, RobomimicOptions, export_lerobot, export_robomimic};
@@ -39,7 +39,7 @@ pub struct ExportBenchArgs {
 }
 
 /// Runs the benchmark and prints the table.
-pub fn run(args: ExportBenchArgs) -> anyhow::Result<()> {
+pub fn run(args: ExportBenchArgs) -> crate::Result<()> {
     let tmp = std::env::temp_dir().join(format!(
         "corral-bench-export-{}-{}",
         std::process::id(),
@@ -51,11 +51,11 @@ pub fn run(args: ExportBenchArgs) -> anyhow::Result<()> {
     result
 }
 
-fn run_in(tmp: &Path, args: &ExportBenchArgs) -> anyhow::Result<()> {
+fn run_in(tmp: &Path, args: &ExportBenchArgs) -> crate::Result<()> {
     let source = match &args.dataset {
         Some(d) => d.clone(),
         None => {
-            anyhow::ensure!(
+            crate::ensure!(
                 args.episodes >= 1 && args.steps_per_episode >= 1,
                 "--episodes and --steps-per-episode must be at least 1"
             );
@@ -135,7 +135,7 @@ fn run_in(tmp: &Path, args: &ExportBenchArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn write_synthetic(dir: &Path, episodes: usize, steps: usize) -> anyhow::Result<()> {
+fn write_synthetic(dir: &Path, episodes: usize, steps: usize) -> crate::Result<()> {
     let mut writer = DatasetWriter::create_or_open(dir, WriterOptions::default())
         .context("while creating the synthetic dataset")?;
     for e in 0..episodes {
@@ -150,7 +150,7 @@ fn write_synthetic(dir: &Path, episodes: usize, steps: usize) -> anyhow::Result<
     Ok(())
 }
 
-fn png_frame(width: u32, height: u32, phase: usize) -> anyhow::Result<Vec<u8>> {
+fn png_frame(width: u32, height: u32, phase: usize) -> crate::Result<Vec<u8>> {
     let mut raw = Vec::with_capacity((width * height * 3) as usize);
     for y in 0..height {
         for x in 0..width {
@@ -168,7 +168,7 @@ fn png_frame(width: u32, height: u32, phase: usize) -> anyhow::Result<Vec<u8>> {
     Ok(out)
 }
 
-fn synthetic_episode(e: usize, steps: usize) -> anyhow::Result<EpisodeRecord> {
+fn synthetic_episode(e: usize, steps: usize) -> crate::Result<EpisodeRecord> {
     let id = format!("bench-e{e:04}");
     let task = "reach".to_owned();
     let joints: Vec<String> = (1..=7).map(|j| format!("joint{j}")).collect();

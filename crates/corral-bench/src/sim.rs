@@ -30,7 +30,7 @@
 
 use std::time::Duration;
 
-use anyhow::{Context, bail};
+use crate::Context;
 use corral_sim::scripted::ScriptedOperator;
 use corral_sim::{CameraOptions, EnvConfig, EnvOptions};
 use corral_wire::Message;
@@ -143,7 +143,7 @@ fn us(d: Duration) -> u32 {
 }
 
 /// The environment the benchmark runs, with one 96 × 96 RGB camera.
-fn bench_config(args: &SimArgs) -> anyhow::Result<EnvConfig> {
+fn bench_config(args: &SimArgs) -> crate::Result<EnvConfig> {
     let (task, embodiment) = match (&args.task, &args.embodiment) {
         (Some(t), e) => (t.clone(), e.clone().unwrap_or_default()),
         (None, Some(_)) => bail!("--embodiment needs --task"),
@@ -183,7 +183,7 @@ async fn session(
     start: Instant,
     measure_from: Instant,
     end: Instant,
-) -> anyhow::Result<SessionStats> {
+) -> crate::Result<SessionStats> {
     let camera = env
         .spec()
         .cameras
@@ -294,7 +294,7 @@ async fn trial(
     sessions: usize,
     period: Duration,
     seconds: f64,
-) -> anyhow::Result<Trial> {
+) -> crate::Result<Trial> {
     // Every session's environment and operator first, before the clock starts.
     let mut built = Vec::with_capacity(sessions);
     for i in 0..sessions {
@@ -396,7 +396,7 @@ fn print_trial(t: &Trial) {
     );
 }
 
-pub async fn run(args: SimArgs) -> anyhow::Result<()> {
+pub async fn run(args: SimArgs) -> crate::Result<()> {
     if !(args.seconds.is_finite() && args.seconds > 0.0) {
         bail!("--seconds must be positive, got {}", args.seconds);
     }
@@ -438,7 +438,7 @@ pub async fn run(args: SimArgs) -> anyhow::Result<()> {
             let t = trial(&config, n, period, args.seconds).await?;
             print_trial(&t);
             if t.held() {
-                return anyhow::Ok(t);
+                return Ok::<_, crate::BenchError>(t);
             }
             let again = trial(&config, n, period, args.seconds).await?;
             print_trial(&again);

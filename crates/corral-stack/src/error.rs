@@ -1,0 +1,108 @@
+//! The one error type of the in-process stack.
+
+use std::error::Error as StdError;
+
+/// What can go wrong starting, running or stopping the stack, or resolving what it collects.
+#[derive(Debug, thiserror::Error)]
+pub enum StackError {
+    /// No free loopback port for the router.
+    #[error("while choosing a loopback port: {0}")]
+    Port(#[source] std::io::Error),
+    /// The router did not start.
+    #[error("while starting the router on {endpoint}")]
+    Router {
+        /// Its endpoint.
+        endpoint: String,
+        /// Why.
+        #[source]
+        source: corral_bus::BusError,
+    },
+    /// The run's keys could not be made (no OS randomness).
+    #[error("while making keys: {0}")]
+    Keys(#[source] getrandom::Error),
+    /// An embedded operator could not be registered.
+    #[error("while registering operator {id}")]
+    Operator {
+        /// The operator.
+        id: String,
+        /// Why.
+        #[source]
+        source: corral_coordinator::CoordinatorError,
+    },
+    /// A role returned an error before it was stopped; every other role was stopped.
+    #[error("the {role} failed; stopped everything")]
+    RoleFailed {
+        /// `archiver`, `coordinator` or `worker <id>`.
+        role: String,
+        /// The role's own error.
+        #[source]
+        source: Box<dyn StdError + Send + Sync>,
+    },
+    /// A role ended on its own before it was stopped; every other role was stopped.
+    #[error("the {role} stopped before collection ended; stopped everything")]
+    RoleEnded {
+        /// The role.
+        role: String,
+    },
+    /// A role's task panicked; every other role was stopped.
+    #[error("the {role} task failed; stopped everything")]
+    RoleTask {
+        /// The role.
+        role: String,
+        /// The panic.
+        #[source]
+        source: tokio::task::JoinError,
+    },
+    /// Waiting for the roles took longer than allowed.
+    #[error("timed out after {secs} s waiting for {what}")]
+    Timeout {
+        /// What was awaited.
+        what: String,
+        /// The limit, seconds.
+        secs: u64,
+    },
+    /// No such task.
+    #[error("unknown task `{task}`; known: {known}")]
+    UnknownTask {
+        /// The name given.
+        task: String,
+        /// The simulator's tasks, comma-separated.
+        known: String,
+    },
+    /// The task does not run on that embodiment.
+    #[error("task `{task}` does not run on `{embodiment}`; it runs on {supported}")]
+    UnsupportedEmbodiment {
+        /// The task.
+        task: String,
+        /// The embodiment given.
+        embodiment: String,
+        /// The task's embodiments, comma-separated.
+        supported: String,
+    },
+    /// Nothing to collect.
+    #[error("no task to collect")]
+    NoTask,
+    /// A task's environment could not be built.
+    #[error("task `{task}` on `{embodiment}`")]
+    Env {
+        /// The task.
+        task: String,
+        /// The embodiment.
+        embodiment: String,
+        /// Why.
+        #[source]
+        source: corral_sim::SimError,
+    },
+    /// An operator profile could not be parsed.
+    #[error("--profiles: unknown {what} `{value}` in `{spec}` ({known})")]
+    Profile {
+        /// `proficiency` or `style`.
+        what: &'static str,
+        /// The unknown word.
+        value: String,
+        /// The whole profile given.
+        spec: String,
+        /// The words known.
+        known: &'static str,
+    },
+}
