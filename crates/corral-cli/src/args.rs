@@ -49,7 +49,7 @@ pub enum Command {
     /// Ask the coordinator how collection stands: operators, plan progress, workers and load.
     Status(StatusArgs),
     /// Re-simulate a recorded episode from its config, seed and actions and compare every step.
-    Replay(crate::replay::ReplayArgs),
+    Replay(crate::replay_cmd::ReplayArgs),
     /// Behaviour cloning: train a policy on a dataset, evaluate it in the simulator, compare
     /// operators and augmentations.
     #[command(subcommand)]

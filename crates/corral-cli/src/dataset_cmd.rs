@@ -19,7 +19,7 @@ use corral_dataset::{CurrentVerdicts, DatasetReader, WriterOptions};
 use serde::Serialize;
 
 use crate::config::FileConfig;
-use crate::replay::{DatasetReplay, replay_dataset};
+use corral_replay::{DatasetReplay, replay_dataset};
 
 /// `println!` that reports a write error instead of panicking, and stops quietly when the
 /// reader of stdout has gone (`corral dataset stats DIR | head`).

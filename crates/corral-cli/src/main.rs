@@ -14,7 +14,7 @@ mod gateway_cmd;
 mod health_cmd;
 mod keys_cmd;
 mod operators_cmd;
-mod replay;
+mod replay_cmd;
 mod status;
 mod teleop_cmd;
 mod up;
@@ -226,7 +226,7 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Keys(command) => keys_cmd::run(command, &file),
         Command::Bench(args) => bench::run(args).await,
         Command::Status(args) => status::run(args, &file).await,
-        Command::Replay(args) => replay::run(args),
+        Command::Replay(args) => replay_cmd::run(args),
         Command::Bc(command) => bc_cmd::run(command),
         Command::Gateway(args) => gateway_cmd::run(args, &file).await,
         Command::Bots(args) => bots_cmd::run(args, &file).await,

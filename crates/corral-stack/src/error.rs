@@ -1,6 +1,7 @@
 //! The one error type of the in-process stack.
 
 use std::error::Error as StdError;
+use std::sync::Arc;
 
 /// What can go wrong starting, running or stopping the stack, or resolving what it collects.
 #[derive(Debug, thiserror::Error)]
@@ -34,9 +35,9 @@ pub enum StackError {
     RoleFailed {
         /// `archiver`, `coordinator` or `worker <id>`.
         role: String,
-        /// The role's own error.
+        /// The role's own error (shared: every caller that asks gets the same one).
         #[source]
-        source: Box<dyn StdError + Send + Sync>,
+        source: Arc<dyn StdError + Send + Sync>,
     },
     /// A role ended on its own before it was stopped; every other role was stopped.
     #[error("the {role} stopped before collection ended; stopped everything")]
@@ -51,7 +52,7 @@ pub enum StackError {
         role: String,
         /// The panic.
         #[source]
-        source: tokio::task::JoinError,
+        source: Arc<tokio::task::JoinError>,
     },
     /// Waiting for the roles took longer than allowed.
     #[error("timed out after {secs} s waiting for {what}")]
@@ -105,4 +106,23 @@ pub enum StackError {
         /// The words known.
         known: &'static str,
     },
+}
+
+impl StackError {
+    /// A copy of a role's failure (the only errors the stack records and hands out more than
+    /// once); `None` for the others.
+    pub(crate) fn role_copy(&self) -> Option<StackError> {
+        match self {
+            StackError::RoleFailed { role, source } => Some(StackError::RoleFailed {
+                role: role.clone(),
+                source: Arc::clone(source),
+            }),
+            StackError::RoleEnded { role } => Some(StackError::RoleEnded { role: role.clone() }),
+            StackError::RoleTask { role, source } => Some(StackError::RoleTask {
+                role: role.clone(),
+                source: Arc::clone(source),
+            }),
+            _ => None,
+        }
+    }
 }

@@ -148,8 +148,10 @@ impl Failure {
         self.failed.cancel();
     }
 
-    fn take(&self) -> Option<StackError> {
-        self.first.lock().ok().and_then(|mut f| f.take())
+    /// The first failure, if any (each call gets its own copy).
+    fn get(&self) -> Option<StackError> {
+        let first = self.first.lock().ok()?;
+        first.as_ref().and_then(StackError::role_copy)
     }
 }
 
@@ -174,9 +176,12 @@ where
             Ok(Ok(_)) => StackError::RoleEnded { role },
             Ok(Err(e)) => StackError::RoleFailed {
                 role,
-                source: Box::new(e),
+                source: Arc::new(e),
             },
-            Err(source) => StackError::RoleTask { role, source },
+            Err(e) => StackError::RoleTask {
+                role,
+                source: Arc::new(e),
+            },
         };
         failure.record(error);
         None
@@ -415,12 +420,12 @@ impl Stack {
                     // The coordinator is gone: its supervisor records why.
                     Ok(Err(_)) => {
                         failed.cancelled().await;
-                        Err(self.failure.take().unwrap_or_else(timeout))
+                        Err(self.failure.get().unwrap_or_else(timeout))
                     }
                     Err(_) => Err(timeout()),
                 }
             }
-            _ = failed.cancelled() => Err(self.failure.take().unwrap_or_else(timeout)),
+            _ = failed.cancelled() => Err(self.failure.get().unwrap_or_else(timeout)),
         }
     }
 
@@ -454,7 +459,7 @@ impl Stack {
         if let Some(router) = self.router {
             router.close().await;
         }
-        if let Some(error) = self.failure.take() {
+        if let Some(error) = self.failure.get() {
             return Err(error);
         }
         // Without a recorded failure every supervisor returned its role's report.
@@ -494,7 +499,7 @@ impl Stack {
         if let Some(router) = self.router {
             router.close().await;
         }
-        self.failure.take().unwrap_or(StackError::RoleEnded {
+        self.failure.get().unwrap_or(StackError::RoleEnded {
             role: "stack".into(),
         })
     }

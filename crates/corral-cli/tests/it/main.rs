@@ -9,7 +9,7 @@
 //! - `bc_compare`: `corral bc compare` runs a tiny comparison from its preset and overrides and
 //!   reports the operators' quality scores, their own-data policies and the rank correlation.
 //! - `up_errors`: `corral up` stops at once with the archiver's error when `--out` is not a
-//!   dataset.
+//!   dataset, and with a worker's when the worker cannot spool.
 
 // Tests unwrap by design.
 #![allow(clippy::unwrap_used, clippy::expect_used)]

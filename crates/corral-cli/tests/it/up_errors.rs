@@ -1,5 +1,5 @@
-//! `corral up` with a role that cannot start: the whole stack stops at once with that role's
-//! error, instead of waiting for the collection deadline.
+//! `corral up` with a role that cannot start (the archiver, a worker): the whole stack stops
+//! at once with that role's error, instead of waiting for the collection deadline.
 
 use std::process::Command;
 
@@ -50,4 +50,50 @@ fn up_into_a_directory_that_is_not_a_dataset_stops_with_the_archivers_error() {
         .map(|e| e.unwrap().file_name())
         .collect();
     assert_eq!(names, vec![std::ffi::OsString::from("todo.txt")]);
+}
+
+#[test]
+fn a_worker_that_cannot_spool_stops_up_at_once_with_the_workers_error() {
+    let tmp = tempfile::tempdir().unwrap();
+    // The workers spool under the temporary directory: a regular file there makes each
+    // worker fail as it starts, before it joins the bus.
+    let not_a_dir = tmp.path().join("not-a-directory");
+    std::fs::write(&not_a_dir, "").unwrap();
+    let started = std::time::Instant::now();
+    let run = Command::new(BIN)
+        .env("TMPDIR", &not_a_dir)
+        .args([
+            "up",
+            "--operators",
+            "1",
+            "--episodes",
+            "1",
+            "--lockstep",
+            "--timeout-s",
+            "300",
+            "--out",
+        ])
+        .arg(tmp.path().join("data"))
+        .output()
+        .unwrap();
+    assert!(!run.status.success(), "{}", text(&run));
+    assert!(
+        started.elapsed() < std::time::Duration::from_secs(30),
+        "took {:?}: {}",
+        started.elapsed(),
+        text(&run)
+    );
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    let error = stderr
+        .lines()
+        .find(|l| l.starts_with("error: "))
+        .unwrap_or_default();
+    assert!(
+        error.contains("the worker worker-") && error.contains("failed; stopped everything"),
+        "{}",
+        text(&run)
+    );
+    // The worker's own reason.
+    assert!(error.contains("spool I/O error on"), "{error}");
+    assert!(!stderr.contains("did not finish within"), "{}", text(&run));
 }

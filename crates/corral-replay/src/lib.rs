@@ -1,7 +1,15 @@
-//! `corral replay EPISODE_ID --dataset DIR`: re-simulates a recorded episode from its
-//! environment config, seed and commanded actions, and compares every step with the recording.
-//! [`replay_dataset`] does it for every episode of a dataset on several threads, for `corral
-//! dataset validate --replay`.
+//! Re-simulation of recorded episodes (`corral replay`, `corral dataset validate --replay`):
+//! [`replay`] re-simulates a recorded episode from its environment config, seed and commanded
+//! actions, and compares every step with the recording; [`replay_dataset`] does it for every
+//! episode of a dataset on several threads. It sits between the simulator and the dataset
+//! (corral-sim knows nothing of datasets).
+//!
+//! ```no_run
+//! # fn demo(record: &corral_wire::worker_to_archiver::EpisodeRecord) -> Result<(), corral_replay::ReplayError> {
+//! let report = corral_replay::replay(record, 0.0)?;
+//! assert!(report.ok, "diverged by {}", report.max_divergence);
+//! # Ok(()) }
+//! ```
 //!
 //! Why: a dataset is only as trustworthy as its physics. If an episode re-simulates bit for bit,
 //! what it records (states, executed actions, rewards, success) is exactly what those commands
@@ -27,33 +35,14 @@
 //! says; one the operator ended with `EndEpisode` while the task was running is `success` or
 //! `failure` by the task's verdict at that step, never `truncated`.
 
-use std::path::PathBuf;
+mod error;
 
-use anyhow::{Context, bail};
 use corral_sim::{EnvConfig, Observed, StepResult};
 use corral_wire::record::{EpisodeMeta, EpisodeOutcome, GripperState, ObjectState, Pose, Step};
 use corral_wire::worker_to_archiver::EpisodeRecord;
 use serde::Serialize;
 
-/// Arguments of `corral replay`.
-#[derive(Debug, clap::Args)]
-pub struct ReplayArgs {
-    /// The episode to replay (or `--all`).
-    #[arg(required_unless_present = "all", conflicts_with = "all")]
-    pub episode_id: Option<String>,
-    /// Replay every episode of the dataset, one line (or JSON object) each.
-    #[arg(long)]
-    pub all: bool,
-    /// Dataset directory.
-    #[arg(long)]
-    pub dataset: PathBuf,
-    /// Print the report as JSON.
-    #[arg(long)]
-    pub json: bool,
-    /// Largest absolute divergence accepted (default 0: bit for bit).
-    #[arg(long, default_value_t = 0.0)]
-    pub tolerance: f64,
-}
+pub use error::ReplayError;
 
 /// Where the largest divergence was.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -138,84 +127,6 @@ pub struct ReplayReport {
     pub ok: bool,
 }
 
-pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
-    if !(args.tolerance.is_finite() && args.tolerance >= 0.0) {
-        bail!(
-            "--tolerance must be a non-negative number, got {}",
-            args.tolerance
-        );
-    }
-    let reader = corral_dataset::DatasetReader::open(&args.dataset)
-        .with_context(|| format!("while opening {}", args.dataset.display()))?;
-    let ids: Vec<String> = match &args.episode_id {
-        Some(id) => vec![id.clone()],
-        None => reader
-            .episodes()
-            .iter()
-            .map(|m| m.episode_id.clone())
-            .collect(),
-    };
-    let jobs = if ids.len() > 1 {
-        std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
-    } else {
-        1
-    };
-    let mut diverged = Vec::new();
-    for (id, result) in ids
-        .iter()
-        .zip(replay_episodes(&reader, &ids, jobs, args.tolerance, &|| {}))
-    {
-        let report = match result {
-            Ok(report) => report,
-            Err(reason) => bail!("episode {id} cannot be replayed: {reason}"),
-        };
-        if args.json {
-            let json = if args.all {
-                serde_json::to_string(&report)
-            } else {
-                serde_json::to_string_pretty(&report)
-            };
-            println!("{}", json.context("while writing the report")?);
-        } else {
-            println!("{}", describe(&report));
-        }
-        if !report.ok {
-            diverged.push(format!("{id} by {}", report.max_divergence));
-        }
-    }
-    if !diverged.is_empty() {
-        bail!(
-            "{} of {} episodes diverge beyond tolerance {}: {}",
-            diverged.len(),
-            ids.len(),
-            args.tolerance,
-            diverged.join(", ")
-        );
-    }
-    if args.all && !args.json {
-        println!("replayed {} episodes: all within tolerance", ids.len());
-    }
-    Ok(())
-}
-
-fn describe(r: &ReplayReport) -> String {
-    let worst = match (&r.worst, &r.first) {
-        (Some(d), Some(f)) => format!(
-            "largest divergence {} at step {} ({}); first at step {} ({}, {})",
-            d.value, d.step, d.field, f.step, f.field, f.value
-        ),
-        _ => "no divergence (bit for bit)".to_string(),
-    };
-    format!(
-        "replay {}: {}/{} steps compared; {worst}; tolerance {}: {}",
-        r.episode_id,
-        r.steps_compared,
-        r.steps_recorded,
-        r.tolerance,
-        if r.ok { "ok" } else { "DIVERGED" }
-    )
-}
-
 /// What became of one episode of a replay over many: its report, or why it could not be
 /// re-simulated (it could not be read, its env_config does not parse, its task or robot is
 /// unknown here, or the simulator panicked on it).
@@ -274,7 +185,7 @@ fn replay_one(reader: &corral_dataset::DatasetReader, id: &str, tolerance: f64) 
             Ok(r) => r,
             Err(e) => return Err(format!("it could not be read: {e}")),
         };
-        replay(&record, tolerance).map_err(|e| format!("{e:#}"))
+        replay(&record, tolerance).map_err(|e| e.to_string())
     };
     std::panic::catch_unwind(std::panic::AssertUnwindSafe(run)).unwrap_or_else(|panic| {
         let message = panic
@@ -377,20 +288,25 @@ pub fn replay_dataset(
 }
 
 /// The environment config an episode ran with.
-pub fn env_config_of(meta: &EpisodeMeta) -> anyhow::Result<EnvConfig> {
+pub fn env_config_of(meta: &EpisodeMeta) -> Result<EnvConfig, ReplayError> {
     if meta.env_config.trim().is_empty() {
         return Ok(EnvConfig::on(&meta.task_id, &meta.embodiment));
     }
-    EnvConfig::from_json(&meta.env_config)
-        .with_context(|| format!("env_config of episode {}", meta.episode_id))
+    EnvConfig::from_json(&meta.env_config).map_err(|source| ReplayError::EnvConfig {
+        episode_id: meta.episode_id.clone(),
+        source,
+    })
 }
 
 /// Re-simulates `record` and compares it step by step (see the module docs).
-pub fn replay(record: &EpisodeRecord, tolerance: f64) -> anyhow::Result<ReplayReport> {
+pub fn replay(record: &EpisodeRecord, tolerance: f64) -> Result<ReplayReport, ReplayError> {
     let meta = &record.meta;
     let config = env_config_of(meta)?;
-    let mut env = corral_sim::build_env(&config)
-        .with_context(|| format!("while building {} on {}", config.task_id, config.embodiment))?;
+    let mut env = corral_sim::build_env(&config).map_err(|source| ReplayError::Build {
+        task_id: config.task_id.clone(),
+        embodiment: config.embodiment.clone(),
+        source,
+    })?;
     let mut observed = env.reset(meta.seed);
     let mut worst = Worst::default();
     let mut compared = 0u32;
