@@ -120,7 +120,7 @@ pub fn run(args: AuditArgs, file: &crate::config::FileConfig) -> anyhow::Result<
         flag_z: args.flag_z,
         operator_min_episodes: args.min_episodes,
         others_min_episodes: args.min_episodes,
-        gate: crate::dataset_cmd::gate_config(file)?,
+        gate: crate::config::gate_config(file)?,
         ..AuditOptions::default()
     };
     let bar = progress_bar();

@@ -132,7 +132,6 @@ pub fn run(args: AugmentArgs) -> anyhow::Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use clap::Parser;
     use corral_dataset::augment::is_augmented;
     use corral_dataset::{DatasetReader, DatasetWriter};
     use corral_wire::record::{
@@ -142,15 +141,13 @@ mod tests {
     use corral_wire::worker_to_archiver::EpisodeRecord;
 
     use super::*;
-    use crate::args::{Cli, Command, DatasetCommand};
 
     fn parse(args: &[&str]) -> Result<AugmentArgs, String> {
-        let cli = Cli::try_parse_from(["corral", "dataset", "augment"].iter().chain(args))
+        use clap::FromArgMatches;
+        let matches = AugmentArgs::augment_args(clap::Command::new("augment"))
+            .try_get_matches_from(["augment"].iter().chain(args))
             .map_err(|e| e.to_string())?;
-        match cli.command {
-            Command::Dataset(DatasetCommand::Augment(a)) => Ok(a),
-            other => Err(format!("parsed as {other:?}")),
-        }
+        AugmentArgs::from_arg_matches(&matches).map_err(|e| e.to_string())
     }
 
     fn episode(id: &str) -> EpisodeRecord {

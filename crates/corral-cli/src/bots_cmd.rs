@@ -9,8 +9,8 @@ use anyhow::bail;
 use clap::Args;
 use tokio_util::sync::CancellationToken;
 
-use crate::args::BusArgs;
 use crate::config::{self, FileConfig};
+use crate::role_args::BusArgs;
 
 #[derive(Debug, Args)]
 pub struct BotsArgs {

@@ -9,7 +9,9 @@ use corral_bus::{BusConfig, Mode};
 use corral_coordinator::{CoordinatorConfig, LimitsConfig, OperatorEntry, Plan, SimplePlan};
 use serde::Deserialize;
 
-use crate::args::{ArchiverArgs, BusArgs, CoordinatorArgs, RouterArgs, TeleopArgs, WorkerArgs};
+use crate::role_args::{
+    ArchiverArgs, BusArgs, CoordinatorArgs, RouterArgs, TeleopArgs, WorkerArgs,
+};
 
 /// Where roles connect when nothing says otherwise.
 pub const DEFAULT_ROUTER: &str = "tcp/127.0.0.1:7447";
@@ -402,7 +404,7 @@ pub fn archiver(
     if let Some(max) = file.archiver.shard_max_bytes {
         cfg.writer.shard_max_bytes = max;
     }
-    cfg.gate = crate::dataset_cmd::gate_config(file)?;
+    cfg.gate = gate_config(file)?;
     cfg.key_path = args
         .key
         .clone()
@@ -470,6 +472,14 @@ fn host_name() -> Option<String> {
         .ok()
         .map(|s| s.trim().to_string())
         .filter(|s| corral_bus::keys::is_valid_id(s))
+}
+
+/// The gate's thresholds: `[archiver.validation]` of the config file, else the defaults.
+pub fn gate_config(file: &FileConfig) -> anyhow::Result<corral_dataset::validate::GateConfig> {
+    let gate = file.archiver.validation.clone().unwrap_or_default();
+    gate.check()
+        .map_err(|r| anyhow::anyhow!("[archiver.validation]: {r}"))?;
+    Ok(gate)
 }
 
 #[cfg(test)]

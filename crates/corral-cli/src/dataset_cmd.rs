@@ -18,7 +18,7 @@ use corral_dataset::verdicts::{EpisodeVerdict, GATE_VERSION_TAG, judge_dataset};
 use corral_dataset::{CurrentVerdicts, DatasetReader, WriterOptions};
 use serde::Serialize;
 
-use crate::config::FileConfig;
+use crate::config::{FileConfig, gate_config};
 use corral_replay::{DatasetReplay, replay_dataset};
 
 /// `println!` that reports a write error instead of panicking, and stops quietly when the
@@ -188,14 +188,6 @@ fn update(bar: &indicatif::ProgressBar) -> impl FnMut(Progress) + '_ {
         bar.set_length(p.total);
         bar.set_position(p.done);
     }
-}
-
-/// The gate's thresholds: `[archiver.validation]` of the config file, else the defaults.
-pub fn gate_config(file: &FileConfig) -> anyhow::Result<GateConfig> {
-    let gate = file.archiver.validation.clone().unwrap_or_default();
-    gate.check()
-        .map_err(|r| anyhow::anyhow!("[archiver.validation]: {r}"))?;
-    Ok(gate)
 }
 
 #[derive(Serialize)]

@@ -16,8 +16,8 @@ use clap::{Args, Subcommand};
 use corral_bus::{Bus, BusConfig, Presence, keys};
 use corral_wire::Message;
 
-use crate::args::{BusArgs, WorkerArgs};
 use crate::config::{self, FileConfig};
+use crate::role_args::{BusArgs, WorkerArgs};
 
 #[derive(Debug, Args)]
 pub struct HealthArgs {

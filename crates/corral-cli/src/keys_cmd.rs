@@ -10,8 +10,8 @@ use corral_dataset::provenance::{Anchors, Origin, VerifyReport, verify_dataset};
 use corral_wire::auth::hex;
 use corral_wire::provenance::{KeysFile, TrustedKey};
 
-use crate::args::{ArchiverArgs, CoordinatorArgs, WorkerArgs};
 use crate::config::FileConfig;
+use crate::role_args::{ArchiverArgs, CoordinatorArgs, WorkerArgs};
 
 /// Whose key.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]

@@ -15,6 +15,7 @@ mod health_cmd;
 mod keys_cmd;
 mod operators_cmd;
 mod replay_cmd;
+mod role_args;
 mod status;
 mod teleop_cmd;
 mod up;

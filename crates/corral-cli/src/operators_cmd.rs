@@ -319,8 +319,8 @@ mod tests {
         )
         .unwrap();
         let file = FileConfig::load(Some(&config)).unwrap();
-        let args = crate::args::CoordinatorArgs {
-            bus: crate::args::BusArgs::default(),
+        let args = crate::role_args::CoordinatorArgs {
+            bus: crate::role_args::BusArgs::default(),
             lockstep: false,
             ..Default::default()
         };

@@ -12,8 +12,8 @@ use corral_dataset::audit::{AuditOptions, audit_dir};
 use corral_wire::Message;
 use corral_wire::coordinator_to_client::Status;
 
-use crate::args::{ArchiverArgs, BusArgs, StatusArgs};
 use crate::config::{self, FileConfig};
+use crate::role_args::{ArchiverArgs, BusArgs, StatusArgs};
 
 /// Queries the coordinator once and prints what it answers on stdout.
 pub async fn run(args: StatusArgs, file: &FileConfig) -> anyhow::Result<()> {
@@ -99,7 +99,7 @@ pub struct OperatorQualityRow {
 /// Audits `dir` (the gate thresholds of the config file) and keeps each operator's score.
 fn operator_quality(dir: &Path, file: &FileConfig) -> anyhow::Result<OperatorQuality> {
     let options = AuditOptions {
-        gate: crate::dataset_cmd::gate_config(file)?,
+        gate: crate::config::gate_config(file)?,
         ..AuditOptions::default()
     };
     let report = audit_dir(dir, &options, None, |_, _| {})

@@ -14,7 +14,8 @@ use corral_wire::record::EpisodeOutcome;
 use corral_wire::teleop_to_worker::ActionPayload;
 use tokio::sync::{mpsc, watch};
 
-use crate::args::{Command, TeleopArgs};
+use crate::args::Command;
+use crate::role_args::TeleopArgs;
 use crate::config::{self, FileConfig};
 
 /// How long a replay waits for its session to end after Ctrl-C before giving up on it.

@@ -10,7 +10,7 @@ use corral_coordinator::{OperatorEntry, Progress};
 use corral_stack::{BotSpec, Stack, StackOptions, parse_profiles, plan_for, task_mix};
 use corral_teleop::{BotReport, percentile};
 
-use crate::args::UpArgs;
+use crate::role_args::UpArgs;
 
 pub async fn run(args: UpArgs) -> anyhow::Result<()> {
     if args.operators == 0 || args.episodes == 0 || args.workers == 0 || args.capacity == 0 {

@@ -9,9 +9,9 @@ pub enum ReplayError {
     EnvConfig {
         /// The episode.
         episode_id: String,
-        /// Why.
+        /// Why (boxed: a simulator error is large).
         #[source]
-        source: corral_sim::SimError,
+        source: Box<corral_sim::SimError>,
     },
     /// Its environment cannot be built here (unknown task or robot).
     #[error("while building {task_id} on {embodiment}: {source}")]
@@ -20,8 +20,8 @@ pub enum ReplayError {
         task_id: String,
         /// The embodiment.
         embodiment: String,
-        /// Why.
+        /// Why (boxed: a simulator error is large).
         #[source]
-        source: corral_sim::SimError,
+        source: Box<corral_sim::SimError>,
     },
 }

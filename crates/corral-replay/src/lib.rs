@@ -294,7 +294,7 @@ pub fn env_config_of(meta: &EpisodeMeta) -> Result<EnvConfig, ReplayError> {
     }
     EnvConfig::from_json(&meta.env_config).map_err(|source| ReplayError::EnvConfig {
         episode_id: meta.episode_id.clone(),
-        source,
+        source: Box::new(source),
     })
 }
 
@@ -305,7 +305,7 @@ pub fn replay(record: &EpisodeRecord, tolerance: f64) -> Result<ReplayReport, Re
     let mut env = corral_sim::build_env(&config).map_err(|source| ReplayError::Build {
         task_id: config.task_id.clone(),
         embodiment: config.embodiment.clone(),
-        source,
+        source: Box::new(source),
     })?;
     let mut observed = env.reset(meta.seed);
     let mut worst = Worst::default();

@@ -14,22 +14,13 @@ pub enum StackError {
     Router {
         /// Its endpoint.
         endpoint: String,
-        /// Why.
+        /// Why (boxed: a bus error is large).
         #[source]
-        source: corral_bus::BusError,
+        source: Box<corral_bus::BusError>,
     },
     /// The run's keys could not be made (no OS randomness).
     #[error("while making keys: {0}")]
     Keys(#[source] getrandom::Error),
-    /// An embedded operator could not be registered.
-    #[error("while registering operator {id}")]
-    Operator {
-        /// The operator.
-        id: String,
-        /// Why.
-        #[source]
-        source: corral_coordinator::CoordinatorError,
-    },
     /// A role returned an error before it was stopped; every other role was stopped.
     #[error("the {role} failed; stopped everything")]
     RoleFailed {
@@ -90,9 +81,9 @@ pub enum StackError {
         task: String,
         /// The embodiment.
         embodiment: String,
-        /// Why.
+        /// Why (boxed: a simulator error is large).
         #[source]
-        source: corral_sim::SimError,
+        source: Box<corral_sim::SimError>,
     },
     /// An operator profile could not be parsed.
     #[error("--profiles: unknown {what} `{value}` in `{spec}` ({known})")]

@@ -253,7 +253,7 @@ impl Stack {
                     .await
                     .map_err(|source| StackError::Router {
                         endpoint: endpoint.clone(),
-                        source,
+                        source: Box::new(source),
                     })?,
             ),
         };

@@ -139,7 +139,7 @@ pub fn plan_for(tasks: &[(String, String)], total: u32) -> Result<Plan, StackErr
             |source| StackError::Env {
                 task: task.clone(),
                 embodiment: embodiment.clone(),
-                source,
+                source: Box::new(source),
             },
         )?;
         let spec = env.spec();
