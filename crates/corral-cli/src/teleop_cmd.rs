@@ -15,8 +15,8 @@ use corral_wire::teleop_to_worker::ActionPayload;
 use tokio::sync::{mpsc, watch};
 
 use crate::args::Command;
-use crate::role_args::TeleopArgs;
 use crate::config::{self, FileConfig};
+use crate::role_args::TeleopArgs;
 
 /// How long a replay waits for its session to end after Ctrl-C before giving up on it.
 const QUIT_GRACE: Duration = Duration::from_secs(5);
