@@ -6,11 +6,6 @@ mod audit_cmd;
 mod augment_cmd;
 mod bc_cmd;
 mod bench;
-mod bench_bc;
-mod bench_dataset;
-mod bench_export;
-mod bench_sim;
-mod bench_teleop;
 mod bots_cmd;
 mod config;
 mod dataset_cmd;
@@ -19,7 +14,8 @@ mod gateway_cmd;
 mod health_cmd;
 mod keys_cmd;
 mod operators_cmd;
-mod replay;
+mod replay_cmd;
+mod role_args;
 mod status;
 mod teleop_cmd;
 mod up;
@@ -231,7 +227,7 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Keys(command) => keys_cmd::run(command, &file),
         Command::Bench(args) => bench::run(args).await,
         Command::Status(args) => status::run(args, &file).await,
-        Command::Replay(args) => replay::run(args),
+        Command::Replay(args) => replay_cmd::run(args),
         Command::Bc(command) => bc_cmd::run(command),
         Command::Gateway(args) => gateway_cmd::run(args, &file).await,
         Command::Bots(args) => bots_cmd::run(args, &file).await,

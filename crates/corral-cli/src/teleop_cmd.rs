@@ -14,8 +14,9 @@ use corral_wire::record::EpisodeOutcome;
 use corral_wire::teleop_to_worker::ActionPayload;
 use tokio::sync::{mpsc, watch};
 
-use crate::args::{Command, TeleopArgs};
+use crate::args::Command;
 use crate::config::{self, FileConfig};
+use crate::role_args::TeleopArgs;
 
 /// How long a replay waits for its session to end after Ctrl-C before giving up on it.
 const QUIT_GRACE: Duration = Duration::from_secs(5);
