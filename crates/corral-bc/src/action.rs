@@ -6,7 +6,7 @@
 //! rotations, fixed at 0) take their only value. Discrete spaces (`Discrete { n }`): the network
 //! outputs `n` logits, is trained with cross-entropy, and acts with the most likely choice.
 
-use corral_wire::record::{ActionKind, ActionSpace};
+use corral_wire::record::{ActionKind, ActionSpace, Unclippable};
 use corral_wire::teleop_to_worker::ActionPayload;
 use serde::{Deserialize, Serialize};
 
@@ -148,9 +148,12 @@ impl ActionLayout {
             } else {
                 0.0
             };
-            values[i] = (0.5 * (lo + hi) + 0.5 * (hi - lo) * x).clamp(lo, hi);
+            values[i] = 0.5 * (lo + hi) + 0.5 * (hi - lo) * x;
         }
-        payload(self.space.kind, &values)
+        // Rounding may land a saturated output an ulp outside its bound: the one rule moves it
+        // back (the values are finite, so the choice for unclippable ones never applies).
+        let action = ActionPayload::from_values(self.space.kind, &values);
+        self.space.clip(&action, Unclippable::Neutral).action
     }
 }
 
@@ -169,22 +172,6 @@ fn expected_len(space: &ActionSpace) -> Result<usize, String> {
         ActionKind::JointPositions | ActionKind::JointEfforts => space.low.len(),
         ActionKind::Discrete { .. } => 0,
     })
-}
-
-/// The payload of `kind` holding `values` (in [`ActionPayload::values`] order).
-fn payload(kind: ActionKind, values: &[f64]) -> ActionPayload {
-    let at = |i: usize| values.get(i).copied().unwrap_or(0.0);
-    match kind {
-        ActionKind::JointPositions => ActionPayload::JointPositions(values.to_vec()),
-        ActionKind::JointEfforts => ActionPayload::JointEfforts(values.to_vec()),
-        ActionKind::EndEffectorDelta => ActionPayload::EndEffectorDelta {
-            translation: [at(0), at(1), at(2)],
-            rotation: [at(3), at(4), at(5)],
-            gripper: values.get(6).copied(),
-        },
-        ActionKind::Gripper => ActionPayload::Gripper(at(0)),
-        ActionKind::Discrete { .. } => ActionPayload::Discrete(0),
-    }
 }
 
 #[cfg(test)]

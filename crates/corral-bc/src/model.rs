@@ -8,7 +8,6 @@ use candle_core::{DType, Device, Tensor, Var};
 use serde::{Deserialize, Serialize};
 
 use crate::BcError;
-use crate::rng::Rng;
 
 /// The only activation so far.
 pub const RELU: &str = "relu";
@@ -95,7 +94,7 @@ impl Mlp {
     /// `±1/√inputs`) from `seed`.
     pub fn new(arch: &Architecture, seed: u64) -> Result<Self, BcError> {
         arch.check().map_err(BcError::InvalidOption)?;
-        let mut rng = Rng::new(seed);
+        let mut rng = crate::rng::stream(seed);
         let mut layers = Vec::new();
         for (inputs, outputs) in arch.layer_sizes() {
             #[allow(clippy::cast_precision_loss)]

@@ -29,7 +29,6 @@ use crate::action::{ActionLayout, Target};
 use crate::features::{FeatureLayout, Normalization};
 use crate::model::{Architecture, Mlp, RELU};
 use crate::policy::{POLICY_FORMAT, POLICY_VERSION, Policy, PolicyMeta, TrainingSummary};
-use crate::rng::Rng;
 use crate::select::{Selection, SelectionReport};
 
 /// What augmented copies do to the training set.
@@ -258,7 +257,7 @@ pub fn fit(
             ..ParamsAdamW::default()
         },
     )?;
-    let mut rng = Rng::new(options.seed ^ 0x0b5e_55ed);
+    let mut rng = crate::rng::stream(options.seed ^ 0x0b5e_55ed);
     // Sample indices fit in u32: datasets held in memory stay far below 4 billion steps.
     #[allow(clippy::cast_possible_truncation)]
     let mut order: Vec<u32> = (0..n as u32).collect();

@@ -399,10 +399,11 @@ pub fn replay(record: &EpisodeRecord, tolerance: f64) -> anyhow::Result<ReplayRe
         let index = step.index;
         compare_state(&mut worst, index, &observed, step);
         // The worker clips a finite out-of-bounds command before applying it; so does replay.
-        let applied = step
-            .action_commanded
-            .as_ref()
-            .map(|a| corral_sim::clip_action(&meta.action_space, a).0);
+        let applied = step.action_commanded.as_ref().map(|a| {
+            meta.action_space
+                .clip(a, corral_wire::record::Unclippable::Keep)
+                .action
+        });
         let result = match env.step(applied.as_ref()) {
             Ok(r) => r,
             Err(e) => {

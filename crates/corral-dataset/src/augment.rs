@@ -5,9 +5,10 @@
 //! A [`Transform`] is written as a specification `NAME:VALUE` (`obs-noise:0.01`,
 //! `action-noise:0.05`, `subsample:2`, `image-noise:4`, `crop:0.1`). [`augment_episode`] applies
 //! a list of them, in order, to one episode; the result is a pure function of the episode, the
-//! transforms and the seed, bit for bit on every platform (the noise comes from SplitMix64 and
-//! libm, not from the C library). [`augment_dataset`] reads a dataset and writes a new one with
-//! the originals and `copies` augmented copies of each episode.
+//! transforms and the seed, bit for bit on every platform (the noise comes from
+//! [`corral_wire::rng`], SplitMix64 with normals on libm, not from the C library).
+//! [`augment_dataset`] reads a dataset and writes a new one with the originals and `copies`
+//! augmented copies of each episode.
 //!
 //! An augmented episode is never mistaken for a collected one:
 //!
@@ -33,7 +34,8 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
-use corral_wire::record::{ActionKind, ActionSpace, CameraImage, ImageEncoding, Pose};
+use corral_wire::record::{ActionKind, ActionSpace, CameraImage, ImageEncoding, Pose, Unclippable};
+use corral_wire::rng::SplitMix64;
 use corral_wire::teleop_to_worker::ActionPayload;
 use corral_wire::worker_to_archiver::EpisodeRecord;
 use serde::Serialize;
@@ -284,7 +286,7 @@ pub fn augment_episode(
     let source_id = episode.meta.episode_id.as_str();
     let mut out = episode.clone();
     for (position, transform) in transforms.iter().enumerate() {
-        let mut rng = Rng::stream(source_id, seed, position, transform);
+        let mut rng = stream(source_id, seed, position, transform);
         apply(&mut out, *transform, &mut rng).map_err(|reason| DatasetError::Augmentation {
             spec: transform.name(),
             reason: format!("episode {source_id}: {reason}"),
@@ -301,7 +303,11 @@ pub fn augment_episode(
 }
 
 /// Applies one transform in place; the error names the step and camera.
-fn apply(episode: &mut EpisodeRecord, transform: Transform, rng: &mut Rng) -> Result<(), String> {
+fn apply(
+    episode: &mut EpisodeRecord,
+    transform: Transform,
+    rng: &mut SplitMix64,
+) -> Result<(), String> {
     match transform {
         Transform::ObservationNoise { std } => {
             for step in &mut episode.steps {
@@ -337,9 +343,12 @@ fn apply(episode: &mut EpisodeRecord, transform: Transform, rng: &mut Rng) -> Re
                 if executed_in_space_coordinates(space.kind)
                     && step.action_executed.len() == noise.len()
                 {
-                    for (d, (v, n)) in step.action_executed.iter_mut().zip(&noise).enumerate() {
-                        *v = clip(*v + n, &space, d, false);
-                    }
+                    // In the space's own coordinates: the same values, the same clip.
+                    let noisy: Vec<f64> = (step.action_executed.iter().zip(&noise))
+                        .map(|(v, n)| v + n)
+                        .collect();
+                    let noisy = ActionPayload::from_values(space.kind, &noisy);
+                    step.action_executed = space.clip(&noisy, Unclippable::Keep).action.values();
                 }
             }
         }
@@ -382,66 +391,30 @@ fn executed_in_space_coordinates(kind: ActionKind) -> bool {
     )
 }
 
-/// `v` clipped to dimension `d` of the space (where it has usable bounds) and, for a gripper
-/// command, to `[0, 1]`.
-fn clip(v: f64, space: &ActionSpace, d: usize, gripper: bool) -> f64 {
-    let mut v = v;
-    if let (Some(&low), Some(&high)) = (space.low.get(d), space.high.get(d))
-        // `f64::clamp` panics on NaN or crossed bounds; such a space is the gate's to report.
-        && low <= high
-    {
-        v = v.clamp(low, high);
-    }
-    if gripper {
-        v = v.clamp(0.0, 1.0);
-    }
-    v
-}
-
-/// Adds noise to the continuous components of `action` (in `ActionPayload::values` order),
-/// clipped; returns the noise drawn, `None` for a discrete choice.
+/// Adds noise to the continuous components of `action` (in `ActionPayload::values` order) and
+/// clips the result by the one rule ([`ActionSpace::clip`]; the values are finite, so keeping
+/// unclippable ones changes nothing); returns the noise drawn, `None` for a discrete choice.
 fn perturb_action(
     action: &mut ActionPayload,
     space: &ActionSpace,
     std: f64,
-    rng: &mut Rng,
+    rng: &mut SplitMix64,
 ) -> Option<Vec<f64>> {
-    let mut noise = Vec::new();
-    let mut push = |v: &mut f64, d: usize, gripper: bool| {
-        let n = std * rng.normal();
-        noise.push(n);
-        *v = clip(*v + n, space, d, gripper);
-    };
-    match action {
-        ActionPayload::JointPositions(values) | ActionPayload::JointEfforts(values) => {
-            for (d, v) in values.iter_mut().enumerate() {
-                push(v, d, false);
-            }
-        }
-        ActionPayload::EndEffectorDelta {
-            translation,
-            rotation,
-            gripper,
-        } => {
-            for (d, v) in translation
-                .iter_mut()
-                .chain(rotation.iter_mut())
-                .enumerate()
-            {
-                push(v, d, false);
-            }
-            if let Some(g) = gripper {
-                push(g, 6, true);
-            }
-        }
-        ActionPayload::Gripper(g) => push(g, 0, true),
-        ActionPayload::Discrete(_) => return None,
+    if let ActionPayload::Discrete(_) = action {
+        return None;
     }
+    let mut values = action.values();
+    let noise: Vec<f64> = values.iter().map(|_| std * rng.normal()).collect();
+    for (v, n) in values.iter_mut().zip(&noise) {
+        *v += n;
+    }
+    let noisy = ActionPayload::from_values(action.kind(), &values);
+    *action = space.clip(&noisy, Unclippable::Keep).action;
     Some(noise)
 }
 
 /// `v + N(0, std²)`, kept `>= 0` when `v` was.
-fn noisy_non_negative(v: f64, std: f64, rng: &mut Rng) -> f64 {
+fn noisy_non_negative(v: f64, std: f64, rng: &mut SplitMix64) -> f64 {
     let noisy = v + std * rng.normal();
     if v >= 0.0 { noisy.max(0.0) } else { noisy }
 }
@@ -449,7 +422,7 @@ fn noisy_non_negative(v: f64, std: f64, rng: &mut Rng) -> f64 {
 /// Position noise per axis; the orientation turned by a rotation vector with `N(0, std²)`
 /// components (left-multiplied, i.e. about the base frame's axes) and normalised again. A zero
 /// or non-finite quaternion is left as it is.
-fn perturb_pose(pose: &mut Pose, std: f64, rng: &mut Rng) {
+fn perturb_pose(pose: &mut Pose, std: f64, rng: &mut SplitMix64) {
     for p in &mut pose.position {
         *p += std * rng.normal();
     }
@@ -568,68 +541,21 @@ fn for_each_rgb_frame(
     Ok(())
 }
 
-/// SplitMix64 (the generator `corral-sim` uses for resets and scripted operators) with
-/// Box–Muller normals from libm, so that every platform draws the same numbers.
-#[derive(Debug, Clone)]
-struct Rng {
-    state: u64,
-    /// The second normal of the last Box–Muller pair.
-    spare: Option<f64>,
-}
-
-impl Rng {
-    /// The stream of transform number `position` (with spec `transform`) of the copy of
-    /// `source_id` made with `seed`: seeded by the first 8 bytes (little-endian) of the BLAKE3
-    /// key derivation `"corral augment v1"` over the length-prefixed id, the seed, the position
-    /// and the spec.
-    fn stream(source_id: &str, seed: u64, position: usize, transform: &Transform) -> Rng {
-        let mut h = blake3::Hasher::new_derive_key("corral augment v1");
-        h.update(&(source_id.len() as u64).to_le_bytes());
-        h.update(source_id.as_bytes());
-        h.update(&seed.to_le_bytes());
-        h.update(&(position as u64).to_le_bytes());
-        h.update(transform.name().as_bytes());
-        let mut first = [0u8; 8];
-        first.copy_from_slice(&h.finalize().as_bytes()[..8]);
-        Rng {
-            state: u64::from_le_bytes(first),
-            spare: None,
-        }
-    }
-
-    fn next_u64(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in `[0, 1)`, 53 bits.
-    fn next_f64(&mut self) -> f64 {
-        // 53-bit integers are exact in an f64.
-        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-    }
-
-    /// Uniform in `0..n` (`n >= 1`).
-    fn below(&mut self, n: usize) -> usize {
-        // The product is in [0, n); the cast truncates, which is the floor.
-        ((self.next_f64() * n as f64) as usize).min(n.saturating_sub(1))
-    }
-
-    /// Standard normal (Box–Muller; both values of each pair are used).
-    fn normal(&mut self) -> f64 {
-        if let Some(z) = self.spare.take() {
-            return z;
-        }
-        // 1 − u is in (0, 1], so the logarithm is finite.
-        let u1 = 1.0 - self.next_f64();
-        let u2 = self.next_f64();
-        let r = libm::sqrt(-2.0 * libm::log(u1));
-        let theta = std::f64::consts::TAU * u2;
-        self.spare = Some(r * libm::sin(theta));
-        r * libm::cos(theta)
-    }
+/// The stream of transform number `position` (with spec `transform`) of the copy of
+/// `source_id` made with `seed`: the one seeded generator ([`SplitMix64`], normals on libm, so
+/// every platform draws the same numbers) seeded by the first 8 bytes (little-endian) of the
+/// BLAKE3 key derivation `"corral augment v1"` over the length-prefixed id, the seed, the
+/// position and the spec.
+fn stream(source_id: &str, seed: u64, position: usize, transform: &Transform) -> SplitMix64 {
+    let mut h = blake3::Hasher::new_derive_key("corral augment v1");
+    h.update(&(source_id.len() as u64).to_le_bytes());
+    h.update(source_id.as_bytes());
+    h.update(&seed.to_le_bytes());
+    h.update(&(position as u64).to_le_bytes());
+    h.update(transform.name().as_bytes());
+    let mut first = [0u8; 8];
+    first.copy_from_slice(&h.finalize().as_bytes()[..8]);
+    SplitMix64::new(u64::from_le_bytes(first))
 }
 
 /// What [`augment_dataset`] is asked to do.
@@ -935,7 +861,7 @@ mod tests {
     #[test]
     fn normals_have_unit_variance_and_streams_differ() {
         let t = Transform::ObservationNoise { std: 1.0 };
-        let mut a = Rng::stream("s1-e000", 7, 0, &t);
+        let mut a = stream("s1-e000", 7, 0, &t);
         let n = 20_000;
         let draws: Vec<f64> = (0..n).map(|_| a.normal()).collect();
         let mean = draws.iter().sum::<f64>() / f64::from(n);
@@ -943,7 +869,7 @@ mod tests {
         // 4 sigma bounds: sd(mean) = 1/sqrt(n) = 0.007, sd(var) = sqrt(2/n) = 0.01.
         assert!(mean.abs() < 0.03, "mean {mean}");
         assert!((var - 1.0).abs() < 0.04, "variance {var}");
-        let first = |id: &str, seed: u64, pos: usize| Rng::stream(id, seed, pos, &t).next_u64();
+        let first = |id: &str, seed: u64, pos: usize| stream(id, seed, pos, &t).next_u64();
         assert_eq!(first("s1-e000", 7, 0), first("s1-e000", 7, 0));
         assert_ne!(first("s1-e000", 7, 0), first("s1-e000", 8, 0));
         assert_ne!(first("s1-e000", 7, 0), first("s1-e001", 7, 0));
@@ -982,9 +908,17 @@ mod tests {
             high: vec![1.0, -1.0, 0.0],
             names: vec![],
         };
-        assert_eq!(clip(5.0, &space, 0, false), 1.0);
-        assert_eq!(clip(5.0, &space, 1, false), 5.0);
-        assert_eq!(clip(5.0, &space, 2, false), 5.0);
-        assert_eq!(clip(5.0, &space, 9, true), 1.0);
+        let mut action = ActionPayload::JointEfforts(vec![5.0; 3]);
+        let mut rng = SplitMix64::new(1);
+        assert!(perturb_action(&mut action, &space, 0.0, &mut rng).is_some());
+        // The space is malformed: the one rule leaves the action for the gate to report.
+        assert_eq!(action, ActionPayload::JointEfforts(vec![5.0; 3]));
+        let sound = ActionSpace {
+            low: vec![-1.0; 3],
+            high: vec![1.0; 3],
+            ..space
+        };
+        perturb_action(&mut action, &sound, 0.0, &mut rng);
+        assert_eq!(action, ActionPayload::JointEfforts(vec![1.0; 3]));
     }
 }

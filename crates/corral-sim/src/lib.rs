@@ -50,7 +50,6 @@ mod physics;
 pub mod raster;
 mod registry;
 mod render;
-mod rng;
 pub mod scripted;
 
 use corral_wire::record::{
@@ -256,74 +255,6 @@ pub fn validate_action(space: &ActionSpace, action: &ActionPayload) -> Result<()
     Ok(())
 }
 
-/// `action` with every finite value outside its dimension's `[low, high]` moved to the nearer
-/// bound, and whether any value moved.
-///
-/// Only bounds are corrected: a payload of another kind or size, a NaN or infinite value, a
-/// discrete choice (out of range or not) and a malformed space (bounds of unequal length,
-/// `low > high`, NaN bounds) come back unchanged, for [`validate_action`] to reject. The worker
-/// clips an operator's action, then validates what it would apply.
-///
-/// ```
-/// use corral_sim::{clip_action, validate_action};
-/// use corral_wire::record::{ActionKind, ActionSpace};
-/// use corral_wire::teleop_to_worker::ActionPayload;
-///
-/// let space = ActionSpace {
-///     kind: ActionKind::JointEfforts,
-///     low: vec![-2.0],
-///     high: vec![2.0],
-///     names: vec!["hinge".into()],
-/// };
-/// let (applied, clipped) = clip_action(&space, &ActionPayload::JointEfforts(vec![3.5]));
-/// assert_eq!((applied.clone(), clipped), (ActionPayload::JointEfforts(vec![2.0]), true));
-/// assert!(validate_action(&space, &applied).is_ok());
-/// let (same, clipped) = clip_action(&space, &ActionPayload::JointEfforts(vec![f64::NAN]));
-/// assert!(!clipped && validate_action(&space, &same).is_err());
-/// ```
-pub fn clip_action(space: &ActionSpace, action: &ActionPayload) -> (ActionPayload, bool) {
-    let unchanged = (action.clone(), false);
-    if matches!(space.kind, ActionKind::Discrete { .. }) || space.kind != action.kind() {
-        return unchanged;
-    }
-    let values = action.values();
-    let dims = space.low.len();
-    if space.high.len() != dims || values.len() != dims || values.iter().any(|v| !v.is_finite()) {
-        return unchanged;
-    }
-    let mut clipped = false;
-    let mut clip = |index: usize, value: f64| -> f64 {
-        let (low, high) = (space.low[index], space.high[index]);
-        // A malformed dimension is validation's to report (and `clamp` panics on it).
-        if low.is_nan() || high.is_nan() || low > high {
-            return value;
-        }
-        let bounded = value.clamp(low, high);
-        clipped |= bounded != value;
-        bounded
-    };
-    let result = match action {
-        ActionPayload::JointPositions(v) => {
-            ActionPayload::JointPositions(v.iter().enumerate().map(|(i, &x)| clip(i, x)).collect())
-        }
-        ActionPayload::JointEfforts(v) => {
-            ActionPayload::JointEfforts(v.iter().enumerate().map(|(i, &x)| clip(i, x)).collect())
-        }
-        ActionPayload::EndEffectorDelta {
-            translation,
-            rotation,
-            gripper,
-        } => ActionPayload::EndEffectorDelta {
-            translation: std::array::from_fn(|i| clip(i, translation[i])),
-            rotation: std::array::from_fn(|i| clip(3 + i, rotation[i])),
-            gripper: gripper.map(|g| clip(6, g)),
-        },
-        ActionPayload::Gripper(g) => ActionPayload::Gripper(clip(0, *g)),
-        ActionPayload::Discrete(_) => return unchanged,
-    };
-    (result, clipped)
-}
-
 /// The angle `a` (radians) wrapped to `[-π, π)`.
 pub(crate) fn wrap_angle(a: f64) -> f64 {
     use std::f64::consts::{PI, TAU};
@@ -468,20 +399,27 @@ mod tests {
         assert!(matches!(err, SimError::ActionOutOfBounds { .. }), "{err}");
     }
 
+    /// What the worker does before validating: the one rule, unclippable values kept.
+    fn worker_clip(space: &ActionSpace, action: &ActionPayload) -> (ActionPayload, bool) {
+        let clipped = space.clip(action, corral_wire::record::Unclippable::Keep);
+        let moved = clipped.clipped();
+        (clipped.action, moved)
+    }
+
     #[test]
     fn clip_moves_out_of_bounds_values_to_the_bounds() {
         let space = efforts_space();
-        let (a, clipped) = clip_action(&space, &ActionPayload::JointEfforts(vec![2.5, -7.0]));
+        let (a, clipped) = worker_clip(&space, &ActionPayload::JointEfforts(vec![2.5, -7.0]));
         assert!(clipped);
         assert_eq!(a, ActionPayload::JointEfforts(vec![2.0, -1.0]));
         validate_action(&space, &a).unwrap();
         // In bounds, and on the bounds: untouched, not reported.
         for inside in [vec![0.5, -0.25], vec![2.0, -1.0]] {
             let payload = ActionPayload::JointEfforts(inside);
-            assert_eq!(clip_action(&space, &payload), (payload.clone(), false));
+            assert_eq!(worker_clip(&space, &payload), (payload.clone(), false));
         }
         // One dimension out: only that one moves.
-        let (a, clipped) = clip_action(&space, &ActionPayload::JointEfforts(vec![0.5, 1.5]));
+        let (a, clipped) = worker_clip(&space, &ActionPayload::JointEfforts(vec![0.5, 1.5]));
         assert!(clipped);
         assert_eq!(a, ActionPayload::JointEfforts(vec![0.5, 1.0]));
     }
@@ -497,7 +435,7 @@ mod tests {
             ActionPayload::JointPositions(vec![5.0, 5.0]),
             ActionPayload::Discrete(1),
         ] {
-            let (a, clipped) = clip_action(&space, &bad);
+            let (a, clipped) = worker_clip(&space, &bad);
             // Compared as text: NaN != NaN.
             assert_eq!(format!("{a:?}"), format!("{bad:?}"));
             assert!(!clipped, "{bad:?}");
@@ -509,15 +447,15 @@ mod tests {
             high: vec![],
             names: vec!["push".into()],
         };
-        let (a, clipped) = clip_action(&discrete, &ActionPayload::Discrete(7));
+        let (a, clipped) = worker_clip(&discrete, &ActionPayload::Discrete(7));
         assert_eq!((a, clipped), (ActionPayload::Discrete(7), false));
         // A malformed space is never "fixed" (and `clamp` would panic on low > high).
         let mut malformed = efforts_space();
         malformed.low[0] = 3.0;
         let payload = ActionPayload::JointEfforts(vec![9.0, 0.0]);
-        assert_eq!(clip_action(&malformed, &payload), (payload.clone(), false));
+        assert_eq!(worker_clip(&malformed, &payload), (payload.clone(), false));
         malformed.low[0] = f64::NAN;
-        assert_eq!(clip_action(&malformed, &payload), (payload, false));
+        assert_eq!(worker_clip(&malformed, &payload), (payload, false));
     }
 
     #[test]
@@ -528,7 +466,7 @@ mod tests {
             high: vec![0.01, 0.01, 0.01, 0.1, 0.1, 0.1, 1.0],
             names: (0..7).map(|i| format!("d{i}")).collect(),
         };
-        let (a, clipped) = clip_action(
+        let (a, clipped) = worker_clip(
             &space,
             &ActionPayload::EndEffectorDelta {
                 translation: [0.5, 0.0, -0.005],
@@ -552,7 +490,7 @@ mod tests {
             rotation: [0.0; 3],
             gripper: None,
         };
-        assert_eq!(clip_action(&space, &six), (six.clone(), false));
+        assert_eq!(worker_clip(&space, &six), (six.clone(), false));
         let gripper = ActionSpace {
             kind: ActionKind::Gripper,
             low: vec![0.0],
@@ -560,7 +498,7 @@ mod tests {
             names: vec!["gripper".into()],
         };
         assert_eq!(
-            clip_action(&gripper, &ActionPayload::Gripper(-0.5)),
+            worker_clip(&gripper, &ActionPayload::Gripper(-0.5)),
             (ActionPayload::Gripper(0.0), true)
         );
     }

@@ -29,11 +29,11 @@ use rapier3d::prelude::Vector;
 
 use crate::physics::{Chain, LinkSpec};
 use crate::render::{Canvas, DEFAULT_SIZE};
-use crate::rng::SplitMix64;
 use crate::{
     Env, EnvSpec, Observed, PENDULUM_SWINGUP, SimError, StepResult, check_camera, validate_action,
     wrap_angle,
 };
+use corral_wire::rng::SplitMix64;
 
 /// Gravity, m/s².
 pub(crate) const GRAVITY: f64 = 10.0;

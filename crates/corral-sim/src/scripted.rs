@@ -33,13 +33,13 @@
 //!   sign, with a hysteresis band that shrinks with `pace`: a gentle expert switches direction
 //!   less often, an aggressive one at the slightest lean.
 
-use corral_wire::record::{ActionKind, ActionSpace};
+use corral_wire::record::{ActionKind, ActionSpace, Unclippable};
 use corral_wire::teleop_to_worker::ActionPayload;
 
 use crate::config::EnvConfig;
 use crate::expert::Expert;
-use crate::rng::SplitMix64;
 use crate::{CARTPOLE_BALANCE, Observed, PENDULUM_SWINGUP, SimError, unknown_task};
+use corral_wire::rng::SplitMix64;
 
 /// How hard an operator drives.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
@@ -368,7 +368,7 @@ impl ScriptedOperator {
             // Somewhere in the first 40 % of the episode, after a short start.
             let earliest = seconds(0.5).min(self.max_steps / 4);
             let latest = (self.max_steps * 2 / 5).max(earliest + 1);
-            let at = earliest + (self.rng.next_u64() % u64::from(latest - earliest)) as u32;
+            let at = earliest + self.rng.below((latest - earliest) as usize) as u32;
             let command = self.random_command();
             let steps = seconds(RECOVERY_SECONDS).max(RECOVERY_MIN_STEPS);
             self.perturbation = Some((at, steps, command));
@@ -379,7 +379,7 @@ impl ScriptedOperator {
                 let earliest = seconds(0.2);
                 let span = (self.max_steps / 3).max(1);
                 WrongGrasp::Premature {
-                    at: earliest + (self.rng.next_u64() % u64::from(span)) as u32,
+                    at: earliest + self.rng.below(span as usize) as u32,
                     steps: seconds(PREMATURE_GRASP_SECONDS),
                 }
             } else {
@@ -451,7 +451,7 @@ impl ScriptedOperator {
             // A wrong push is far costlier than a slightly wrong torque: a tenth of the
             // continuous noise level.
             if n > 1 && self.rng.chance(DISCRETE_NOISE_FACTOR * noise) {
-                let other = 1 + (self.rng.next_u64() % u64::from(n - 1)) as u32;
+                let other = 1 + self.rng.below((n - 1) as usize) as u32;
                 return ActionPayload::Discrete((v + other) % n);
             }
             return expert.clone();
@@ -468,7 +468,7 @@ impl ScriptedOperator {
     fn random_command(&mut self) -> ActionPayload {
         match self.space.kind {
             ActionKind::Discrete { n } => {
-                ActionPayload::Discrete((self.rng.next_u64() % u64::from(n.max(1))) as u32)
+                ActionPayload::Discrete(self.rng.below(n as usize) as u32)
             }
             kind => {
                 let values: Vec<f64> = (0..self.space.low.len())
@@ -477,7 +477,7 @@ impl ScriptedOperator {
                         self.rng.uniform(lo, hi)
                     })
                     .collect();
-                payload_of(kind, &values)
+                ActionPayload::from_values(kind, &values)
             }
         }
     }
@@ -517,34 +517,21 @@ impl ScriptedOperator {
         }
     }
 
-    /// `action` made valid: continuous values clipped to the bounds, non-finite values replaced
-    /// by the middle of their range, a discrete choice folded into `0..n`; a payload of the
-    /// wrong shape (an expert bug) becomes the middle of the space.
+    /// `action` made valid by the one clipping rule with unclippable values neutral
+    /// ([`ActionSpace::clip`], [`Unclippable::Neutral`]: a non-finite value becomes the bound
+    /// nearest 0, a discrete choice past the end the last one); a payload of the wrong shape
+    /// (an expert bug) becomes the neutral action of the space.
     fn valid(&self, action: ActionPayload) -> ActionPayload {
-        if let ActionKind::Discrete { n } = self.space.kind {
-            return match action {
-                ActionPayload::Discrete(v) => ActionPayload::Discrete(v % n.max(1)),
-                _ => ActionPayload::Discrete(0),
-            };
-        }
-        let mut values = action.values();
-        let right_shape = action.kind() == self.space.kind && values.len() == self.space.low.len();
-        if !right_shape {
-            values = vec![f64::NAN; self.space.low.len()];
-        }
-        for (i, v) in values.iter_mut().enumerate() {
-            let (lo, hi) = bounds(&self.space, i);
-            *v = if v.is_finite() {
-                v.clamp(lo, hi)
-            } else {
-                0.5 * (lo + hi)
-            };
-        }
-        if right_shape {
-            with_values(&action, &values)
+        let right_shape = match self.space.kind {
+            ActionKind::Discrete { .. } => matches!(action, ActionPayload::Discrete(_)),
+            kind => action.kind() == kind && action.values().len() == self.space.low.len(),
+        };
+        let action = if right_shape {
+            action
         } else {
-            payload_of(self.space.kind, &values)
-        }
+            ActionPayload::from_values(self.space.kind, &vec![f64::NAN; self.space.low.len()])
+        };
+        self.space.clip(&action, Unclippable::Neutral).action
     }
 }
 
@@ -565,27 +552,11 @@ fn half_range(space: &ActionSpace, i: usize) -> f64 {
     0.5 * (hi - lo)
 }
 
-/// A payload of `kind` from flat values (the layout of [`ActionPayload::values`]).
-fn payload_of(kind: ActionKind, values: &[f64]) -> ActionPayload {
-    let at = |i: usize| values.get(i).copied().unwrap_or(0.0);
-    match kind {
-        ActionKind::JointPositions => ActionPayload::JointPositions(values.to_vec()),
-        ActionKind::JointEfforts => ActionPayload::JointEfforts(values.to_vec()),
-        ActionKind::Gripper => ActionPayload::Gripper(at(0)),
-        ActionKind::EndEffectorDelta => ActionPayload::EndEffectorDelta {
-            translation: [at(0), at(1), at(2)],
-            rotation: [at(3), at(4), at(5)],
-            gripper: (values.len() > 6).then(|| at(6)),
-        },
-        ActionKind::Discrete { .. } => ActionPayload::Discrete(0),
-    }
-}
-
 /// `template` with its continuous values replaced (same shape).
 fn with_values(template: &ActionPayload, values: &[f64]) -> ActionPayload {
     match template {
         ActionPayload::Discrete(v) => ActionPayload::Discrete(*v),
-        other => payload_of(other.kind(), values),
+        other => ActionPayload::from_values(other.kind(), values),
     }
 }
 

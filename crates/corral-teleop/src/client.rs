@@ -16,7 +16,9 @@ use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
 use corral_bus::{Bus, BusConfig, Latest, Publisher, Qos, Queue, keys};
-use corral_wire::record::{ActionKind, ActionSpace, CameraImage, EpisodeOutcome, ImageEncoding};
+use corral_wire::record::{
+    ActionKind, ActionSpace, CameraImage, EpisodeOutcome, ImageEncoding, Unclippable,
+};
 use corral_wire::teleop_to_coordinator::{Assignment, Join, JoinReply};
 use corral_wire::teleop_to_worker::{Action, ActionPayload, ControlCommand};
 use corral_wire::worker_to_teleop::{Observation, SessionEventKind};
@@ -25,7 +27,7 @@ use tokio::sync::{mpsc, watch};
 
 use crate::TeleopError;
 use crate::auth::SessionAuth;
-use crate::input::{Mapper, Mapping, PadState, UiCommand, clip};
+use crate::input::{Mapper, Mapping, PadState, UiCommand};
 
 /// Settings of an interactive or replay client.
 #[derive(Debug, Clone)]
@@ -1090,10 +1092,12 @@ impl Driver {
         s: &mut SessionState,
         actions: &Publisher,
         episode: &str,
-        mut payload: ActionPayload,
+        payload: ActionPayload,
         clipped: bool,
     ) -> Result<(), TeleopError> {
-        self.frame.hud.clipped = clip(&a.action_space, &mut payload) || clipped;
+        let clip = a.action_space.clip(&payload, Unclippable::Neutral);
+        self.frame.hud.clipped = clip.clipped() || clipped;
+        let payload = clip.action;
         self.seq += 1;
         let action = Action {
             session_id: s.sid.clone(),

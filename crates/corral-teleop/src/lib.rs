@@ -24,7 +24,7 @@ pub mod terminal;
 pub use bot::{BotConfig, BotEpisode, BotReport, run_bot};
 pub use corral_sim::scripted::{OperatorProfile, Proficiency, Style};
 pub use error::TeleopError;
-pub use input::{Mapper, Mapping, PadButton, PadState, UiCommand, clip, key_from_browser_code};
+pub use input::{Mapper, Mapping, PadButton, PadState, UiCommand, key_from_browser_code};
 
 /// Percentile of a sample of durations (nearest rank); `None` for an empty sample.
 pub fn percentile(sorted: &[std::time::Duration], p: f64) -> Option<std::time::Duration> {

@@ -37,6 +37,7 @@ pub mod coordinator_to_worker;
 mod error;
 pub mod provenance;
 pub mod record;
+pub mod rng;
 pub mod tasks;
 pub mod teleop_to_coordinator;
 pub mod teleop_to_worker;

@@ -173,6 +173,149 @@ pub enum ActionKind {
     },
 }
 
+/// What [`ActionSpace::clip`] does with a value it cannot move to a bound: NaN, ±∞, or a
+/// discrete choice outside `0..n`. Each caller picks one, and says why.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Unclippable {
+    /// Leave it as it is and report [`ClipOutcome::Invalid`]. The worker's choice: an action
+    /// from the network with a NaN or a choice `>= n` is rejected (by validation), never
+    /// silently mapped to something it did not say.
+    Keep,
+    /// Replace it by the space's neutral value: a continuous value by the bound nearest 0
+    /// (`0` clamped into `[low, high]`: no motion for deltas and efforts, open for a gripper),
+    /// a discrete choice by the last one, `n - 1`; and drop an end-effector gripper value the
+    /// space has no dimension for. The choice of whoever must always produce a sendable action
+    /// from their own numbers: teleop input, scripted operators, a policy's decoded output.
+    Neutral,
+}
+
+/// What [`ActionSpace::clip`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ClipOutcome {
+    /// Every value was already valid; the action is returned unchanged.
+    Within,
+    /// Some value was moved: a finite value to its bound or, with [`Unclippable::Neutral`], an
+    /// unclippable value to the neutral one.
+    Clipped,
+    /// The action is returned exactly as it came, and it is not valid for the space: with
+    /// [`Unclippable::Keep`] it holds an unclippable value, or (with either choice) it is of
+    /// another kind or size than the space, or the space's bounds are malformed (unequal
+    /// lengths, NaN, `low > high`). Validation says which.
+    Invalid,
+}
+
+/// An action after [`ActionSpace::clip`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Clipped {
+    /// The action, clipped.
+    pub action: ActionPayload,
+    /// What the clip did.
+    pub outcome: ClipOutcome,
+}
+
+impl Clipped {
+    /// Whether any value moved.
+    pub fn clipped(&self) -> bool {
+        self.outcome == ClipOutcome::Clipped
+    }
+}
+
+impl ActionSpace {
+    /// The one action-clipping rule of corral: `action` with every finite continuous value
+    /// outside its dimension's `[low, high]` moved to the nearer bound, and with values that
+    /// have no nearer bound (NaN, ±∞, a discrete choice `>= n`) treated as `unclippable` says.
+    ///
+    /// The worker clips with [`Unclippable::Keep`] and then validates what it would apply, so a
+    /// finite out-of-bounds value is applied at its bound and a NaN is rejected; teleop clients,
+    /// scripted operators and policies clip with [`Unclippable::Neutral`]; augmentation, whose
+    /// values are finite, with [`Unclippable::Keep`]. An action the rule cannot make valid (see
+    /// [`ClipOutcome::Invalid`]) comes back exactly as it came. Never panics.
+    ///
+    /// ```
+    /// use corral_wire::record::{ActionKind, ActionSpace, ClipOutcome, Unclippable};
+    /// use corral_wire::teleop_to_worker::ActionPayload;
+    ///
+    /// let space = ActionSpace {
+    ///     kind: ActionKind::JointEfforts,
+    ///     low: vec![-2.0, 0.0],
+    ///     high: vec![2.0, 1.0],
+    ///     names: vec!["hinge".into(), "slide".into()],
+    /// };
+    /// let c = space.clip(&ActionPayload::JointEfforts(vec![3.5, 0.5]), Unclippable::Keep);
+    /// assert_eq!(c.action, ActionPayload::JointEfforts(vec![2.0, 0.5]));
+    /// assert_eq!(c.outcome, ClipOutcome::Clipped);
+    /// let nan = ActionPayload::JointEfforts(vec![f64::NAN, 0.5]);
+    /// assert_eq!(space.clip(&nan, Unclippable::Keep).outcome, ClipOutcome::Invalid);
+    /// let c = space.clip(&nan, Unclippable::Neutral);
+    /// assert_eq!(c.action, ActionPayload::JointEfforts(vec![0.0, 0.5]));
+    /// ```
+    pub fn clip(&self, action: &ActionPayload, unclippable: Unclippable) -> Clipped {
+        let neutral = unclippable == Unclippable::Neutral;
+        let unchanged = |outcome| Clipped {
+            action: action.clone(),
+            outcome,
+        };
+        if let ActionKind::Discrete { n } = self.kind {
+            let ActionPayload::Discrete(v) = *action else {
+                return unchanged(ClipOutcome::Invalid);
+            };
+            return match (v < n, neutral && n > 0) {
+                (true, _) => unchanged(ClipOutcome::Within),
+                (false, true) => Clipped {
+                    action: ActionPayload::Discrete(n - 1),
+                    outcome: ClipOutcome::Clipped,
+                },
+                (false, false) => unchanged(ClipOutcome::Invalid),
+            };
+        }
+        let dims = self.low.len();
+        let mut action = action.clone();
+        let mut dropped_gripper = false;
+        if let ActionPayload::EndEffectorDelta { gripper, .. } = &mut action
+            && neutral
+            && dims == 6
+            && gripper.is_some()
+        {
+            *gripper = None;
+            dropped_gripper = true;
+        }
+        let mut values = action.values();
+        if action.kind() != self.kind || values.len() != dims || self.high.len() != dims {
+            return unchanged(ClipOutcome::Invalid);
+        }
+        let (mut moved, mut invalid) = (dropped_gripper, false);
+        for (v, (&low, &high)) in values.iter_mut().zip(self.low.iter().zip(&self.high)) {
+            if low.is_nan() || high.is_nan() || low > high {
+                // `f64::clamp` panics on such bounds; validation reports them.
+                invalid = true;
+                continue;
+            }
+            let new = if v.is_finite() {
+                v.clamp(low, high)
+            } else if neutral {
+                0.0_f64.clamp(low, high)
+            } else {
+                invalid = true;
+                *v
+            };
+            moved |= new.to_bits() != v.to_bits();
+            *v = new;
+        }
+        if invalid {
+            return unchanged(ClipOutcome::Invalid);
+        }
+        let outcome = if moved {
+            ClipOutcome::Clipped
+        } else {
+            ClipOutcome::Within
+        };
+        Clipped {
+            action: ActionPayload::from_values(self.kind, &values),
+            outcome,
+        }
+    }
+}
+
 /// Everything known about one episode: the tags the dataset is filtered and audited by.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeMeta {

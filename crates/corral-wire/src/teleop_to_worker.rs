@@ -67,6 +67,26 @@ impl ActionPayload {
         }
     }
 
+    /// The payload of `kind` holding `values` in [`ActionPayload::values`] order: the inverse of
+    /// `values` for a continuous kind. A missing value reads as 0; an end-effector delta has a
+    /// gripper exactly when there is a seventh value; for a discrete kind (which has no values)
+    /// the result is `Discrete(0)`.
+    pub fn from_values(kind: crate::record::ActionKind, values: &[f64]) -> ActionPayload {
+        use crate::record::ActionKind;
+        let at = |i: usize| values.get(i).copied().unwrap_or(0.0);
+        match kind {
+            ActionKind::JointPositions => ActionPayload::JointPositions(values.to_vec()),
+            ActionKind::JointEfforts => ActionPayload::JointEfforts(values.to_vec()),
+            ActionKind::EndEffectorDelta => ActionPayload::EndEffectorDelta {
+                translation: [at(0), at(1), at(2)],
+                rotation: [at(3), at(4), at(5)],
+                gripper: values.get(6).copied(),
+            },
+            ActionKind::Gripper => ActionPayload::Gripper(at(0)),
+            ActionKind::Discrete { .. } => ActionPayload::Discrete(0),
+        }
+    }
+
     /// The [`crate::record::ActionKind`] of this payload (`Discrete` reports `n = 0`: the payload
     /// does not know how many choices there are).
     pub fn kind(&self) -> crate::record::ActionKind {

@@ -13,7 +13,9 @@ use corral_bus::{Bus, Latest, Publisher, Qos, Queryable, Received, Request, keys
 use corral_sim::Env;
 use corral_wire::auth::{self, Key32};
 use corral_wire::coordinator_to_worker::OpenSession;
-use corral_wire::record::{CameraImage, EpisodeMeta, EpisodeOutcome, Step, StepTimes};
+use corral_wire::record::{
+    CameraImage, ClipOutcome, EpisodeMeta, EpisodeOutcome, Step, StepTimes, Unclippable,
+};
 use corral_wire::teleop_to_worker::{Action, ActionPayload, ControlCommand};
 use corral_wire::worker_to_archiver::EpisodeRecord;
 use corral_wire::worker_to_teleop::{Observation, SessionEvent, SessionEventKind};
@@ -641,7 +643,10 @@ fn accept(
         );
         return None;
     }
-    let (applied, clipped) = corral_sim::clip_action(space, &action.payload);
+    // The one clipping rule, with NaN/±∞ and out-of-range choices kept for validation to
+    // reject: a network action is never silently mapped to something it did not say.
+    let clip = space.clip(&action.payload, Unclippable::Keep);
+    let (applied, clipped) = (clip.action, clip.outcome == ClipOutcome::Clipped);
     if let Err(e) = corral_sim::validate_action(space, &applied) {
         rejections.note(sid, "invalid", &e.to_string());
         return None;

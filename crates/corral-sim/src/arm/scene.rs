@@ -18,7 +18,7 @@ use super::TaskKind;
 use crate::config::Randomization;
 use crate::embodiment::Embodiment;
 use crate::raster::Light;
-use crate::rng::SplitMix64;
+use corral_wire::rng::SplitMix64;
 
 /// Half side of the lift / pick-place cube, metres.
 pub(crate) const CUBE_HALF: f64 = corral_wire::tasks::CUBE_HALF_M;
@@ -293,7 +293,7 @@ pub(crate) fn draw(
 
     if on {
         let [lo, hi] = r.distractors;
-        let count = lo + (rng.next_u64() % u64::from(hi - lo + 1)) as u32;
+        let count = lo + rng.below((hi - lo + 1) as usize) as u32;
         // The straight path of a pushed block stays clear too.
         let path = match (
             objects.iter().find(|o| o.role == ObjectRole::Block),
@@ -314,10 +314,10 @@ pub(crate) fn draw(
             })
             .collect();
         for i in 0..count {
-            let kind = rng.next_u64() % 3;
+            let kind = rng.below(3);
             let size = rng.uniform(0.015, 0.03);
             let height = rng.uniform(0.015, 0.03);
-            let color = PALETTE[(rng.next_u64() % PALETTE.len() as u64) as usize];
+            let color = PALETTE[rng.below(PALETTE.len())];
             let (shape, shape_pose, half_z, radius) = match kind {
                 0 => (
                     SharedShape::cuboid(size as Real, size as Real, height as Real),

@@ -6,7 +6,7 @@ use corral_wire::record::{ActionKind, ImageEncoding};
 
 use super::*;
 use crate::config::{EnvConfig, Randomization};
-use crate::rng::SplitMix64;
+use corral_wire::rng::SplitMix64;
 
 fn config(task: &str, embodiment: &str, randomized: bool) -> EnvConfig {
     let mut c = EnvConfig::on(task, embodiment);

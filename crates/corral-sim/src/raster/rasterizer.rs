@@ -733,12 +733,12 @@ fn span(row: [i64; 3], step: [i64; 3], inv_step: [f64; 3], last: i64) -> Option<
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rng::SplitMix64;
+    use corral_wire::rng::SplitMix64;
 
     #[test]
     fn spans_match_testing_every_pixel() {
         let mut rng = SplitMix64::new(7);
-        let mut int = |lo: i64, hi: i64| lo + (rng.next_u64() % (hi - lo + 1) as u64) as i64;
+        let mut int = |lo: i64, hi: i64| lo + rng.below((hi - lo + 1) as usize) as i64;
         for _ in 0..20_000 {
             let last = int(0, 40);
             let scale = [1, 16, 1 << 12][int(0, 2) as usize];

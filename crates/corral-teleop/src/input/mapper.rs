@@ -478,7 +478,7 @@ impl Mapper {
         let s = self.section.speeds;
         let gripper = f64::from(u8::from(self.gripper_closed));
         let mut pushed_at_limit = false;
-        let mut payload = match self.layout {
+        let payload = match self.layout {
             Layout::Ee { gripper: has, .. } => {
                 let c = &self.command;
                 let tr = s.translation_m_s * self.dt;
@@ -552,8 +552,9 @@ impl Mapper {
                 ActionPayload::Discrete(choice)
             }
         };
-        self.clipped = clip(&self.space, &mut payload) || pushed_at_limit;
-        payload
+        let clipped = self.space.clip(&payload, Unclippable::Neutral);
+        self.clipped = clipped.clipped() || pushed_at_limit;
+        clipped.action
     }
 
     /// Key legend for a HUD: `("w/s", "away/toward")` lines for the motions of this space

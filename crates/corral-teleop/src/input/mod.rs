@@ -16,8 +16,11 @@
 //! - **Dead-man.** An axis nothing drives stops at once (no smoothing tail): with nothing held,
 //!   end-effector deltas are zero, joint-position targets hold where they are, efforts are
 //!   zero, and a discrete space gets its neutral (below).
-//! - **Clipping.** Every action leaves clipped to the space's bounds ([`clip`]);
-//!   [`Mapper::clipped`] says whether the last one had to be.
+//! - **Clipping.** Every action leaves clipped to the space's bounds by the one rule,
+//!   [`ActionSpace::clip`] with [`Unclippable::Neutral`] (a non-finite value becomes the bound
+//!   nearest 0, a discrete choice past the end the last one, an end-effector gripper value the
+//!   space has no dimension for is dropped); [`Mapper::clipped`] says whether the last one had
+//!   to be.
 //! - **Joint jog.** Joint-position targets start from the measured joints
 //!   ([`Mapper::reset`]), move only while a joint is jogged, never run more than
 //!   `joint_max_lead` ahead of the measured joint, and hold when released.
@@ -40,7 +43,7 @@
 //! ```
 //! use std::time::{Duration, Instant};
 //! use corral_teleop::input::{Mapper, Mapping};
-//! use corral_wire::record::{ActionKind, ActionSpace, RobotState};
+//! use corral_wire::record::{ActionKind, ActionSpace, RobotState, Unclippable};
 //! use corral_wire::teleop_to_worker::ActionPayload;
 //!
 //! let space = ActionSpace {
@@ -76,78 +79,8 @@ pub use mapping::*;
 use std::collections::{BTreeMap, HashMap};
 use std::time::{Duration, Instant};
 
-use corral_wire::record::{ActionKind, ActionSpace, RobotState};
+use corral_wire::record::{ActionKind, ActionSpace, RobotState, Unclippable};
 use corral_wire::teleop_to_worker::ActionPayload;
 use serde::Deserialize;
 
 use crate::TeleopError;
-
-/// Clips `payload` to `space`'s bounds in place: continuous values into `[low, high]`
-/// (a non-finite value becomes the bound nearest 0), a discrete choice into `0..n`, an
-/// end-effector gripper value dropped where the space has none. Returns whether anything
-/// changed. A payload of another kind than the space's, or of another size, is left alone
-/// (the worker rejects it).
-pub fn clip(space: &ActionSpace, payload: &mut ActionPayload) -> bool {
-    let clamp = |v: &mut f64, i: usize| -> bool {
-        let (Some(&lo), Some(&hi)) = (space.low.get(i), space.high.get(i)) else {
-            return false;
-        };
-        if lo.is_nan() || hi.is_nan() || lo > hi {
-            return false;
-        }
-        let new = if v.is_finite() {
-            v.clamp(lo, hi)
-        } else {
-            0.0_f64.clamp(lo, hi)
-        };
-        let changed = new.to_bits() != v.to_bits();
-        *v = new;
-        changed
-    };
-    match (space.kind, payload) {
-        (ActionKind::Discrete { n }, ActionPayload::Discrete(v)) if *v >= n && n > 0 => {
-            *v = n - 1;
-            true
-        }
-        (ActionKind::Discrete { .. }, ActionPayload::Discrete(_)) => false,
-        (ActionKind::JointPositions, ActionPayload::JointPositions(v))
-        | (ActionKind::JointEfforts, ActionPayload::JointEfforts(v)) => {
-            if v.len() != space.low.len() {
-                return false;
-            }
-            let mut any = false;
-            for (i, x) in v.iter_mut().enumerate() {
-                any |= clamp(x, i);
-            }
-            any
-        }
-        (ActionKind::Gripper, ActionPayload::Gripper(g)) => clamp(g, 0),
-        (
-            ActionKind::EndEffectorDelta,
-            ActionPayload::EndEffectorDelta {
-                translation,
-                rotation,
-                gripper,
-            },
-        ) => {
-            let mut any = false;
-            for (i, x) in translation
-                .iter_mut()
-                .chain(rotation.iter_mut())
-                .enumerate()
-            {
-                any |= clamp(x, i);
-            }
-            if space.low.len() > 6 {
-                if let Some(g) = gripper {
-                    any |= clamp(g, 6);
-                }
-            } else if gripper.is_some() {
-                *gripper = None;
-                any = true;
-            }
-            any
-        }
-        _ => false,
-    }
-}

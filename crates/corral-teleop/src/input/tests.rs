@@ -479,6 +479,13 @@ fn smoothing_converges_and_the_rate_limit_holds() {
     }
 }
 
+/// What every action leaving a client goes through: the one rule, unclippable values neutral.
+fn neutral_clip(space: &ActionSpace, payload: &mut ActionPayload) -> bool {
+    let clipped = space.clip(payload, Unclippable::Neutral);
+    *payload = clipped.action;
+    clipped.outcome == corral_wire::record::ClipOutcome::Clipped
+}
+
 #[test]
 fn clip_clamps_to_the_bounds() {
     let r = robot("franka", ActionKind::EndEffectorDelta);
@@ -487,7 +494,7 @@ fn clip_clamps_to_the_bounds() {
         rotation: [f64::NAN, 0.0, 1.0],
         gripper: Some(3.0),
     };
-    assert!(clip(&r.space, &mut p));
+    assert!(neutral_clip(&r.space, &mut p));
     assert_eq!(
         p,
         ActionPayload::EndEffectorDelta {
@@ -496,7 +503,7 @@ fn clip_clamps_to_the_bounds() {
             gripper: Some(1.0),
         }
     );
-    assert!(!clip(&r.space, &mut p), "already inside");
+    assert!(!neutral_clip(&r.space, &mut p), "already inside");
     corral_sim::validate_action(&r.space, &p).unwrap();
     // planar2: z and rotations are bounded to 0; no gripper.
     let r = robot("planar2", ActionKind::EndEffectorDelta);
@@ -505,25 +512,25 @@ fn clip_clamps_to_the_bounds() {
         rotation: [0.1, 0.0, 0.0],
         gripper: Some(1.0),
     };
-    assert!(clip(&r.space, &mut p));
+    assert!(neutral_clip(&r.space, &mut p));
     corral_sim::validate_action(&r.space, &p).unwrap();
     assert_eq!(ee(&p), ([0.001, 0.002, 0.0], [0.0; 3], None));
     // Efforts, joints and discrete choices.
     let r = robot("pendulum", ActionKind::JointEfforts);
     let mut p = ActionPayload::JointEfforts(vec![-7.0]);
-    assert!(clip(&r.space, &mut p));
+    assert!(neutral_clip(&r.space, &mut p));
     assert_eq!(p, ActionPayload::JointEfforts(vec![-2.0]));
     let r = robot("cartpole", ActionKind::Discrete { n: 2 });
     let mut p = ActionPayload::Discrete(5);
-    assert!(clip(&r.space, &mut p));
+    assert!(neutral_clip(&r.space, &mut p));
     assert_eq!(p, ActionPayload::Discrete(1));
     let r = robot("ur5", ActionKind::JointPositions);
     let mut p = ActionPayload::JointPositions(vec![100.0; r.space.low.len()]);
-    assert!(clip(&r.space, &mut p));
+    assert!(neutral_clip(&r.space, &mut p));
     assert_eq!(p.values(), r.space.high);
     // Wrong size or kind: left for the worker to reject.
     let mut p = ActionPayload::JointPositions(vec![100.0; 2]);
-    assert!(!clip(&r.space, &mut p));
+    assert!(!neutral_clip(&r.space, &mut p));
     assert_eq!(p, ActionPayload::JointPositions(vec![100.0; 2]));
 }
 
