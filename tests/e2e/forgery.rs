@@ -26,8 +26,8 @@
 use std::path::Path;
 use std::time::Duration;
 
+use corral_bot::{BotConfig, run_bot};
 use corral_bus::{Bus, Qos, keys};
-use corral_teleop::{BotConfig, run_bot};
 use corral_test_support::auth as sealed;
 use corral_test_support::{LocalStack, StackOptions, within};
 use corral_wire::Message;

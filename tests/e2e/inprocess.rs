@@ -2,8 +2,8 @@
 //! multi-process test cannot reach — malformed bytes on the bus, invalid and stale actions,
 //! refused joins.
 
+use corral_bot::{BotConfig, run_bot};
 use corral_bus::{Bus, Qos, keys};
-use corral_teleop::{BotConfig, run_bot};
 use corral_test_support::auth as sealed;
 use corral_test_support::{LocalStack, StackOptions, within};
 use corral_wire::Message;

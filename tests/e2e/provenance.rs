@@ -9,8 +9,8 @@ use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
 
+use corral_bot::{BotConfig, run_bot};
 use corral_bus::{Bus, keys};
-use corral_teleop::{BotConfig, run_bot};
 use corral_test_support::{LocalStack, StackOptions, within};
 use corral_wire::Message;
 use corral_wire::auth::{SessionGrant, SignedGrant, SigningKey, hex};

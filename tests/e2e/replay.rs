@@ -11,8 +11,8 @@
 use std::path::Path;
 use std::process::Command;
 
+use corral_bot::{BotConfig, OperatorProfile, Proficiency, Style, run_bot};
 use corral_dataset::{DatasetReader, DatasetWriter, WriterOptions};
-use corral_teleop::{BotConfig, OperatorProfile, Proficiency, Style, run_bot};
 use corral_test_support::{LocalStack, StackOptions, within};
 use corral_wire::teleop_to_worker::ActionPayload;
 

@@ -26,9 +26,9 @@ use std::process::Command;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
+use corral_bot::{BotConfig, run_bot};
 use corral_bus::{Bus, BusConfig, Qos, Queue, TlsConfig, keys};
 use corral_dataset::DatasetReader;
-use corral_teleop::{BotConfig, run_bot};
 use corral_test_support::{LocalStack, StackOptions, within};
 use corral_wire::Message;
 use corral_wire::teleop_to_worker::{Action, ActionPayload};

@@ -4,9 +4,10 @@
 use std::time::Duration;
 
 use anyhow::Context;
+use corral_bot::BotConfig;
 use corral_bus::{Bus, BusConfig};
 use corral_coordinator::{CoordinatorConfig, OperatorEntry};
-use corral_teleop::{BotConfig, percentile};
+use corral_teleop::percentile;
 use corral_wire::Message;
 use corral_wire::teleop_to_worker::Action;
 use corral_wire::worker_to_teleop::Observation;
@@ -236,7 +237,7 @@ async fn rtt(samples: usize, task: &str) -> anyhow::Result<()> {
     while corral.len() < samples + warmup {
         let mut bcfg = BotConfig::new("bench", "bench", client());
         bcfg.episodes = Some(4);
-        let report = corral_teleop::run_bot(bcfg, std::future::pending())
+        let report = corral_bot::run_bot(bcfg, std::future::pending())
             .await
             .context("bench operator")?;
         corral.extend(report.rtt);

@@ -116,7 +116,7 @@ pub async fn run(args: BotsArgs, file: &FileConfig) -> anyhow::Result<()> {
             }
             _ => bus.clone(),
         };
-        let mut cfg = corral_teleop::BotConfig::new(id, token, bus);
+        let mut cfg = corral_bot::BotConfig::new(id, token, bus);
         cfg.profile = crate::up::profile_for(i);
         cfg.seed = i as u64 + 1;
         cfg.episodes = args.episodes;
@@ -125,7 +125,7 @@ pub async fn run(args: BotsArgs, file: &FileConfig) -> anyhow::Result<()> {
         let id = id.clone();
         tasks.push((
             id,
-            tokio::spawn(corral_teleop::run_bot(cfg, stop.cancelled_owned())),
+            tokio::spawn(corral_bot::run_bot(cfg, stop.cancelled_owned())),
         ));
     }
     let mut failures = Vec::new();

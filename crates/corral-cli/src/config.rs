@@ -419,7 +419,7 @@ pub fn archiver(
     Ok(cfg)
 }
 
-pub fn bot(args: &TeleopArgs, file: &FileConfig) -> anyhow::Result<corral_teleop::BotConfig> {
+pub fn bot(args: &TeleopArgs, file: &FileConfig) -> anyhow::Result<corral_bot::BotConfig> {
     if !args.bot {
         bail!("only the scripted operator exists so far: pass --bot");
     }
@@ -430,7 +430,7 @@ pub fn bot(args: &TeleopArgs, file: &FileConfig) -> anyhow::Result<corral_teleop
     let Some(token) = args.token.clone().or_else(|| t.token.clone()) else {
         bail!("a token is required: --token, CORRAL_TOKEN or [teleop] token");
     };
-    let mut cfg = corral_teleop::BotConfig::new(
+    let mut cfg = corral_bot::BotConfig::new(
         &operator,
         &token,
         bus_as(&args.bus, file, client_default(), &operator)?,
@@ -445,10 +445,10 @@ pub fn bot(args: &TeleopArgs, file: &FileConfig) -> anyhow::Result<corral_teleop
 pub fn operator_profile(
     args: &TeleopArgs,
     file_skill: Option<f64>,
-) -> anyhow::Result<corral_teleop::OperatorProfile> {
-    let mut profile = corral_teleop::OperatorProfile::expert();
+) -> anyhow::Result<corral_bot::OperatorProfile> {
+    let mut profile = corral_bot::OperatorProfile::expert();
     if let Some(s) = args.skill.or(file_skill) {
-        profile.proficiency = corral_teleop::Proficiency::from_skill(s)
+        profile.proficiency = corral_bot::Proficiency::from_skill(s)
             .map_err(|_| anyhow::anyhow!("--skill must be within [0, 1], got {s}"))?;
     }
     if let Some(p) = &args.proficiency {

@@ -24,7 +24,7 @@ const QUIT_GRACE: Duration = Duration::from_secs(5);
 pub async fn run(args: TeleopArgs, file: &FileConfig) -> anyhow::Result<()> {
     if args.bot {
         let cfg = config::bot(&args, file)?;
-        let report = corral_teleop::run_bot(cfg, crate::shutdown_signal())
+        let report = corral_bot::run_bot(cfg, crate::shutdown_signal())
             .await
             .context("teleop bot")?;
         println!("{}", crate::up::bot_line(&report));

@@ -7,9 +7,10 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
+use corral_bot::{BotConfig, BotReport, OperatorProfile, Proficiency, Style};
 use corral_bus::{Bus, BusConfig};
 use corral_coordinator::{CoordinatorConfig, OperatorEntry, Plan, PlanCount, PlanRow, Progress};
-use corral_teleop::{BotConfig, BotReport, OperatorProfile, Proficiency, Style, percentile};
+use corral_teleop::percentile;
 use tokio::sync::watch;
 use tokio_util::sync::CancellationToken;
 
@@ -251,7 +252,7 @@ pub async fn run(args: UpArgs) -> anyhow::Result<()> {
         cfg.episodes = Some(args.episodes);
         cfg.profile = profile_of(i);
         cfg.seed = i as u64 + 1;
-        bots.push(tokio::spawn(corral_teleop::run_bot(
+        bots.push(tokio::spawn(corral_bot::run_bot(
             cfg,
             stop_bots.clone().cancelled_owned(),
         )));

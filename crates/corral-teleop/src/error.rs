@@ -12,9 +12,6 @@ pub enum TeleopError {
     /// The worker or coordinator did not do what the protocol says within the time allowed.
     #[error("{0}")]
     Protocol(String),
-    /// The scripted policy could not be built for the task.
-    #[error(transparent)]
-    Sim(#[from] corral_sim::SimError),
     /// The terminal could not be set up, read or drawn to.
     #[error("terminal: {0}")]
     Terminal(std::io::Error),

@@ -1,28 +1,30 @@
-//! Teleop clients. Today: the scripted operator (`corral teleop --bot`), which joins through the
-//! coordinator like a person would, drives its assigned task from observations (robot state,
-//! gripper, object poses, episode time) with the task's expert wrapped in an operator profile
-//! (style, proficiency, reaction delay, recovery: see `corral_sim::scripted`), and reports the
-//! round-trip latency it measured.
+//! Teleop clients: what a human operator's side of a session needs, without the simulator.
 //!
-//! ```no_run
-//! # async fn demo() -> Result<(), corral_teleop::TeleopError> {
-//! use corral_teleop::{run_bot, BotConfig};
-//! let bus = corral_bus::BusConfig::client(vec!["tcp/127.0.0.1:7447".into()]);
-//! let report = run_bot(BotConfig::new("alice", "s3cret", bus), std::future::pending()).await?;
-//! println!("{} episodes", report.episodes.len());
-//! # Ok(()) }
+//! - [`client`]: the protocol side of any client: joining through the coordinator, the session's
+//!   capability and MACs ([`auth`]), control requests, and [`client::drive`], the loop that turns
+//!   input into actions and observations into frames (shared by the terminal client and the web
+//!   gateway).
+//! - [`input`]: key and gamepad input mapped to actions for any action space (pure; every
+//!   action leaves clipped by the one rule, `ActionSpace::clip` in `corral_wire`).
+//! - [`terminal`]: the ratatui client (`corral teleop`); [`gamepad`]: gilrs input.
+//!
+//! The scripted operator (`corral teleop --bot`) is `corral-bot`, which adds the simulator's
+//! experts; this crate does not depend on the simulator (nor link the physics engine), so
+//! neither the terminal client nor the gateway does.
+//!
+//! ```
+//! use corral_teleop::input::Mapping;
+//! let mapping = Mapping::builtin();
+//! # let _ = mapping;
 //! ```
 
 pub mod auth;
-mod bot;
 pub mod client;
 mod error;
 pub mod gamepad;
 pub mod input;
 pub mod terminal;
 
-pub use bot::{BotConfig, BotEpisode, BotReport, run_bot};
-pub use corral_sim::scripted::{OperatorProfile, Proficiency, Style};
 pub use error::TeleopError;
 pub use input::{Mapper, Mapping, PadButton, PadState, UiCommand, key_from_browser_code};
 

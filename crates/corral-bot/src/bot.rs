@@ -12,7 +12,9 @@ use corral_wire::teleop_to_worker::{Action, ControlCommand};
 use corral_wire::worker_to_teleop::SessionEventKind;
 use corral_wire::{Message, unix_now_ns};
 
-use crate::TeleopError;
+use corral_teleop::TeleopError;
+
+use crate::BotError;
 
 /// Settings of a scripted operator.
 #[derive(Debug, Clone)]
@@ -92,7 +94,7 @@ pub struct BotReport {
 const RESEND_AFTER: Duration = Duration::from_millis(200);
 
 struct SessionBus {
-    auth: crate::auth::SessionAuth,
+    auth: corral_teleop::auth::SessionAuth,
     obs: Latest,
     events: Queue,
     actions: Publisher,
@@ -103,7 +105,7 @@ struct SessionBus {
 pub async fn run_bot(
     config: BotConfig,
     shutdown: impl Future<Output = ()> + Send,
-) -> Result<BotReport, TeleopError> {
+) -> Result<BotReport, BotError> {
     let bus = Bus::open(&config.bus).await?;
     let _alive = bus
         .alive(&keys::alive_operator(&config.operator_id))
@@ -121,7 +123,7 @@ pub async fn run_bot(
     result.map(|()| report)
 }
 
-async fn collect(bus: &Bus, config: &BotConfig, report: &mut BotReport) -> Result<(), TeleopError> {
+async fn collect(bus: &Bus, config: &BotConfig, report: &mut BotReport) -> Result<(), BotError> {
     let mut seq: u64 = 0;
     loop {
         if config
@@ -143,7 +145,7 @@ async fn collect(bus: &Bus, config: &BotConfig, report: &mut BotReport) -> Resul
 
 /// Joins, retrying while the coordinator says work may come; `None` when it says none will.
 async fn join(bus: &Bus, config: &BotConfig) -> Result<Option<Assignment>, TeleopError> {
-    crate::client::join(
+    corral_teleop::client::join(
         bus,
         &config.operator_id,
         &config.token,
@@ -178,7 +180,7 @@ async fn drive_session(
     first: Assignment,
     seq: &mut u64,
     report: &mut BotReport,
-) -> Result<(), TeleopError> {
+) -> Result<(), BotError> {
     let mut current = first;
     loop {
         match drive_one_session(bus, config, &current, seq, report).await? {
@@ -187,7 +189,7 @@ async fn drive_session(
                 tracing::info!(from = %current.session_id, to = %next.session_id, worker = %next.worker_id, "reassigned");
                 report.sessions.push(next.session_id.clone());
                 // Its capability travels sealed with the old session's.
-                current = crate::auth::reassigned(&current, *next);
+                current = corral_teleop::auth::reassigned(&current, *next);
             }
         }
     }
@@ -199,13 +201,13 @@ async fn drive_one_session(
     a: &Assignment,
     seq: &mut u64,
     report: &mut BotReport,
-) -> Result<SessionEnd, TeleopError> {
+) -> Result<SessionEnd, BotError> {
     let sid = &a.session_id;
     // Sequence numbers count from 1 in each session (the worker refuses far jumps).
     *seq = 0;
     // Subscribe before asking for anything, so no event can be missed.
     let mut sb = SessionBus {
-        auth: crate::auth::SessionAuth::new(a),
+        auth: corral_teleop::auth::SessionAuth::new(a),
         obs: bus
             .subscribe_latest(&keys::session_obs(&a.operator_id, sid))
             .await?,
@@ -233,7 +235,7 @@ async fn drive_one_session(
             if let Err(e) = control(bus, config, sid, &sb.auth, ControlCommand::EndSession).await {
                 // Closed meanwhile (episode limit, worker gone): nothing left to end.
                 tracing::debug!(session = %sid, error = %e, "EndSession not acknowledged");
-                return after_silence(&mut sb.events, config.reply_timeout).await;
+                return Ok(after_silence(&mut sb.events, config.reply_timeout).await?);
             }
             break;
         }
@@ -249,15 +251,15 @@ async fn drive_one_session(
             // to, or its limit): its SessionClosed or Reassigned event is on its way.
             Err(TeleopError::Protocol(reason)) if reason.contains("the session is closed") => {
                 tracing::info!(session = %sid, reason = %reason, "session closed before StartEpisode");
-                return after_silence(&mut sb.events, config.reply_timeout).await;
+                return Ok(after_silence(&mut sb.events, config.reply_timeout).await?);
             }
             // No answer: the worker died (the coordinator moves us; its Reassigned event is
             // on its way) or closed the session meanwhile.
             Err(TeleopError::Bus(e)) => {
                 tracing::info!(session = %sid, error = %e, "no answer to StartEpisode");
-                return after_silence(&mut sb.events, config.reply_timeout).await;
+                return Ok(after_silence(&mut sb.events, config.reply_timeout).await?);
             }
-            Err(e) => return Err(e),
+            Err(e) => return Err(e.into()),
         }
         started += 1;
         let episode_id = loop {
@@ -315,14 +317,14 @@ async fn drive_episode(
     episode_id: &str,
     seq: &mut u64,
     report: &mut BotReport,
-) -> Result<EpisodeEnd, TeleopError> {
+) -> Result<EpisodeEnd, BotError> {
     let mut in_flight: Option<(u64, Instant)> = None;
     let mut acted: Option<(u32, Instant)> = None;
     loop {
         tokio::select! {
             biased;
             event = sb.events.recv() => {
-                let Some(event) = event else { return Err(TeleopError::Protocol("bus closed".into())) };
+                let Some(event) = event else { return Err(TeleopError::Protocol("bus closed".into()).into()) };
                 if let Message::SessionEvent(ev) = event.message {
                     match ev.kind {
                         SessionEventKind::EpisodeEnded { episode_id: ended, outcome, steps } if ended == episode_id => {
@@ -343,7 +345,7 @@ async fn drive_episode(
                 }
             }
             obs = sb.obs.changed() => {
-                let Some(obs) = obs else { return Err(TeleopError::Protocol("bus closed".into())) };
+                let Some(obs) = obs else { return Err(TeleopError::Protocol("bus closed".into()).into()) };
                 let Message::Observation(obs) = obs.message else { continue };
                 if obs.episode_id != episode_id {
                     continue;
@@ -384,7 +386,7 @@ async fn drive_episode(
                 sb.actions.put_bytes(sb.auth.action(action)?).await?;
             }
             () = tokio::time::sleep(config.reply_timeout) => {
-                return Err(TeleopError::Protocol(format!("no observation or event for {:?} in episode {episode_id}", config.reply_timeout)));
+                return Err(TeleopError::Protocol(format!("no observation or event for {:?} in episode {episode_id}", config.reply_timeout)).into());
             }
         }
     }
@@ -394,10 +396,10 @@ async fn control(
     bus: &Bus,
     config: &BotConfig,
     sid: &str,
-    auth: &crate::auth::SessionAuth,
+    auth: &corral_teleop::auth::SessionAuth,
     command: ControlCommand,
 ) -> Result<(), TeleopError> {
-    crate::client::control(
+    corral_teleop::client::control(
         bus,
         &config.operator_id,
         sid,
