@@ -347,8 +347,9 @@ fn apply(
                     let noisy: Vec<f64> = (step.action_executed.iter().zip(&noise))
                         .map(|(v, n)| v + n)
                         .collect();
+                    let bounds = clip_space(&space, space.kind, noisy.len(), false);
                     let noisy = ActionPayload::from_values(space.kind, &noisy);
-                    step.action_executed = space.clip(&noisy, Unclippable::Keep).action.values();
+                    step.action_executed = bounds.clip(&noisy, Unclippable::Keep).action.values();
                 }
             }
         }
@@ -391,9 +392,48 @@ fn executed_in_space_coordinates(kind: ActionKind) -> bool {
     )
 }
 
+/// The space a perturbed `kind` payload of `dims` values is clipped against (by the one rule,
+/// [`ActionSpace::clip`]): dimension `d` keeps the episode space's bounds where it has sound ones
+/// and is unbounded where it has none (a payload that does not fit its space is still
+/// perturbed, and clipped where bounds exist; the gate reports the misfit); with
+/// `gripper_in_unit`, a gripper command is also kept in `[0, 1]`.
+fn clip_space(
+    space: &ActionSpace,
+    kind: ActionKind,
+    dims: usize,
+    gripper_in_unit: bool,
+) -> ActionSpace {
+    let gripper_dim = match kind {
+        ActionKind::Gripper => Some(0),
+        ActionKind::EndEffectorDelta => Some(6),
+        _ => None,
+    };
+    let (mut low, mut high) = (Vec::with_capacity(dims), Vec::with_capacity(dims));
+    for d in 0..dims {
+        let (mut lo, mut hi) = match (space.low.get(d), space.high.get(d)) {
+            (Some(&lo), Some(&hi)) if lo <= hi => (lo, hi),
+            _ => (f64::NEG_INFINITY, f64::INFINITY),
+        };
+        if gripper_in_unit && gripper_dim == Some(d) {
+            (lo, hi) = (lo.max(0.0), hi.min(1.0));
+            if lo > hi {
+                (lo, hi) = (0.0, 1.0);
+            }
+        }
+        low.push(lo);
+        high.push(hi);
+    }
+    ActionSpace {
+        kind,
+        low,
+        high,
+        names: Vec::new(),
+    }
+}
+
 /// Adds noise to the continuous components of `action` (in `ActionPayload::values` order) and
-/// clips the result by the one rule ([`ActionSpace::clip`]; the values are finite, so keeping
-/// unclippable ones changes nothing); returns the noise drawn, `None` for a discrete choice.
+/// clips the result ([`clip_space`]; the values are finite, so keeping unclippable ones changes
+/// nothing); returns the noise drawn, `None` for a discrete choice.
 fn perturb_action(
     action: &mut ActionPayload,
     space: &ActionSpace,
@@ -409,7 +449,8 @@ fn perturb_action(
         *v += n;
     }
     let noisy = ActionPayload::from_values(action.kind(), &values);
-    *action = space.clip(&noisy, Unclippable::Keep).action;
+    let bounds = clip_space(space, action.kind(), values.len(), true);
+    *action = bounds.clip(&noisy, Unclippable::Keep).action;
     Some(noise)
 }
 
@@ -911,8 +952,11 @@ mod tests {
         let mut action = ActionPayload::JointEfforts(vec![5.0; 3]);
         let mut rng = SplitMix64::new(1);
         assert!(perturb_action(&mut action, &space, 0.0, &mut rng).is_some());
-        // The space is malformed: the one rule leaves the action for the gate to report.
-        assert_eq!(action, ActionPayload::JointEfforts(vec![5.0; 3]));
+        // Malformed dimensions are left unbounded (the gate reports them); sound ones clip.
+        assert_eq!(action, ActionPayload::JointEfforts(vec![1.0, 5.0, 5.0]));
+        let mut gripper = ActionPayload::Gripper(5.0);
+        perturb_action(&mut gripper, &space, 0.0, &mut rng);
+        assert_eq!(gripper, ActionPayload::Gripper(1.0));
         let sound = ActionSpace {
             low: vec![-1.0; 3],
             high: vec![1.0; 3],

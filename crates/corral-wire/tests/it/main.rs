@@ -7,6 +7,7 @@
 // (which `allow-unwrap-in-tests` does not cover).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod clip;
 mod rejection;
 mod roundtrip;
 mod schema;
