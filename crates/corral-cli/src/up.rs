@@ -6,9 +6,10 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
+use corral_bot::BotReport;
 use corral_coordinator::{OperatorEntry, Progress};
 use corral_stack::{BotSpec, Stack, StackOptions, parse_profiles, plan_for, task_mix};
-use corral_teleop::{BotReport, percentile};
+use corral_teleop::percentile;
 
 use crate::role_args::UpArgs;
 

@@ -28,9 +28,9 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use corral_archiver::{ArchiverConfig, ArchiverReport};
+use corral_bot::{BotConfig, BotError, BotReport, OperatorProfile};
 use corral_bus::{Bus, BusConfig};
 use corral_coordinator::{CoordinatorConfig, LimitsConfig, OperatorEntry, Plan, Progress};
-use corral_teleop::{BotConfig, BotReport, OperatorProfile, TeleopError};
 use corral_wire::auth::EmbeddedKeys;
 use corral_worker::{WorkerConfig, WorkerReport};
 use tokio::sync::watch;
@@ -211,7 +211,7 @@ pub struct Stack {
     archiver: JoinHandle<Option<ArchiverReport>>,
     coordinator: JoinHandle<Option<Progress>>,
     workers: Vec<JoinHandle<Option<WorkerReport>>>,
-    bots: Vec<JoinHandle<Result<BotReport, TeleopError>>>,
+    bots: Vec<JoinHandle<Result<BotReport, BotError>>>,
 }
 
 /// A client of `endpoint`, over mutual TLS as `identity` when `tls` holds the certificates.
@@ -327,7 +327,7 @@ impl Stack {
                 cfg.episodes = b.episodes;
                 cfg.profile = b.profile;
                 cfg.seed = b.seed;
-                tokio::spawn(corral_teleop::run_bot(
+                tokio::spawn(corral_bot::run_bot(
                     cfg,
                     stop_bots.clone().cancelled_owned(),
                 ))
@@ -432,7 +432,7 @@ impl Stack {
     /// The scripted operators' tasks, in the order of [`StackOptions::bots`], for the caller
     /// to await (they end after their episodes, or when stopped); [`Stack::stop`] awaits those
     /// not taken.
-    pub fn take_bots(&mut self) -> Vec<JoinHandle<Result<BotReport, TeleopError>>> {
+    pub fn take_bots(&mut self) -> Vec<JoinHandle<Result<BotReport, BotError>>> {
         std::mem::take(&mut self.bots)
     }
 

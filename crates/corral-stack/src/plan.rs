@@ -1,8 +1,8 @@
 //! What an in-process run collects: the task mix, the plan spread over it, and the scripted
 //! operators' profiles (`corral up`, the benchmarks).
 
+use corral_bot::{OperatorProfile, Proficiency, Style};
 use corral_coordinator::{Plan, PlanCount, PlanRow};
-use corral_teleop::{OperatorProfile, Proficiency, Style};
 
 use crate::StackError;
 
