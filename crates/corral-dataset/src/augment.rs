@@ -585,10 +585,10 @@ fn for_each_rgb_frame(
 /// The stream of transform number `position` (with spec `transform`) of the copy of
 /// `source_id` made with `seed`: the one seeded generator ([`SplitMix64`], normals on libm, so
 /// every platform draws the same numbers) seeded by the first 8 bytes (little-endian) of the
-/// BLAKE3 key derivation `"corral augment v1"` over the length-prefixed id, the seed, the
+/// BLAKE3 key derivation `"corral augment v2"` over the length-prefixed id, the seed, the
 /// position and the spec.
 fn stream(source_id: &str, seed: u64, position: usize, transform: &Transform) -> SplitMix64 {
-    let mut h = blake3::Hasher::new_derive_key("corral augment v1");
+    let mut h = blake3::Hasher::new_derive_key("corral augment v2");
     h.update(&(source_id.len() as u64).to_le_bytes());
     h.update(source_id.as_bytes());
     h.update(&seed.to_le_bytes());
