@@ -7,8 +7,8 @@ use crate::Context;
 use corral_bot::BotConfig;
 use corral_bus::{Bus, BusConfig};
 use corral_coordinator::OperatorEntry;
-use corral_teleop::percentile;
 use corral_wire::Message;
+use corral_wire::quantile::duration_quantile;
 use corral_wire::teleop_to_worker::Action;
 use corral_wire::worker_to_teleop::Observation;
 
@@ -38,8 +38,7 @@ fn auth_cost(action: &Message, n: usize) -> crate::Result<(f64, f64, f64)> {
     let key = [7u8; 32];
     let median = |mut v: Vec<Duration>| {
         v.sort();
-        v.get(v.len() / 2)
-            .map_or(f64::NAN, |d| d.as_secs_f64() * 1e6)
+        duration_quantile(&v, 0.5).map_or(f64::NAN, |d| d.as_secs_f64() * 1e6)
     };
     let mut sealed = action.clone();
     let mut seal = Vec::with_capacity(n);
@@ -211,13 +210,14 @@ async fn rtt(samples: usize, task: &str) -> crate::Result<()> {
     raw.truncate(samples);
     corral.sort();
     raw.sort();
-    let stat =
-        |v: &[Duration], p: f64| percentile(v, p).map_or(f64::NAN, |d| d.as_secs_f64() * 1e6);
+    let stat = |v: &[Duration], q: f64| {
+        duration_quantile(v, q).map_or(f64::NAN, |d| d.as_secs_f64() * 1e6)
+    };
     let (r50, r99, c50, c99) = (
-        stat(&raw, 50.0),
-        stat(&raw, 99.0),
-        stat(&corral, 50.0),
-        stat(&corral, 99.0),
+        stat(&raw, 0.5),
+        stat(&raw, 0.99),
+        stat(&corral, 0.5),
+        stat(&corral, 0.99),
     );
     println!("{:<34} {:>10} {:>10} {:>8}", "", "p50 µs", "p99 µs", "n");
     println!(
@@ -245,11 +245,11 @@ async fn rtt(samples: usize, task: &str) -> crate::Result<()> {
     );
     println!(
         "  corral by phase: first {EPISODE_START_STEPS} steps of an episode p50 {:.0} p99 {:.0} µs (n {}); later steps p50 {:.0} p99 {:.0} µs (n {})",
-        stat(&by_phase[0], 50.0),
-        stat(&by_phase[0], 99.0),
+        stat(&by_phase[0], 0.5),
+        stat(&by_phase[0], 0.99),
         by_phase[0].len(),
-        stat(&by_phase[1], 50.0),
-        stat(&by_phase[1], 99.0),
+        stat(&by_phase[1], 0.5),
+        stat(&by_phase[1], 0.99),
         by_phase[1].len(),
     );
     Ok(())

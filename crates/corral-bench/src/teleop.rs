@@ -12,7 +12,7 @@ use corral_coordinator::OperatorEntry;
 use corral_gateway::probe::{Event, Probe};
 use corral_teleop::client::{ClientConfig, Frame, Input, Phase, drive};
 use corral_teleop::input::{Mapping, UiCommand};
-use corral_teleop::percentile;
+use corral_wire::quantile::duration_quantile;
 use tokio::sync::{mpsc, watch};
 use tokio_util::sync::CancellationToken;
 
@@ -126,17 +126,19 @@ pub async fn run(args: BenchTeleopArgs) -> crate::Result<()> {
         "the stack stopped before the measurement ended".into(),
     ))??;
 
-    let us = |v: &[Duration], p: f64| percentile(v, p).map_or(f64::NAN, |d| d.as_secs_f64() * 1e6);
+    let us = |v: &[Duration], q: f64| {
+        duration_quantile(v, q).map_or(f64::NAN, |d| d.as_secs_f64() * 1e6)
+    };
     let row = |name: &str, v: &mut Vec<Duration>| {
         v.sort();
         println!(
             "{name:<44} {:>9.0} {:>9.0} {:>9.0} {:>7}",
-            us(v, 50.0),
-            us(v, 90.0),
-            us(v, 99.0),
+            us(v, 0.5),
+            us(v, 0.9),
+            us(v, 0.99),
             v.len()
         );
-        us(v, 50.0)
+        us(v, 0.5)
     };
     let steady = |s: &[Sample], decoded: bool| -> Vec<Duration> {
         s.iter()

@@ -115,8 +115,8 @@ fn percentiles(samples: &[Duration]) -> (Option<Duration>, Option<Duration>) {
     let mut sorted = samples.to_vec();
     sorted.sort();
     (
-        corral_teleop::percentile(&sorted, 50.0),
-        corral_teleop::percentile(&sorted, 99.0),
+        corral_wire::quantile::duration_quantile(&sorted, 0.5),
+        corral_wire::quantile::duration_quantile(&sorted, 0.99),
     )
 }
 

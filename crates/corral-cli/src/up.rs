@@ -9,7 +9,7 @@ use anyhow::{Context, bail};
 use corral_bot::BotReport;
 use corral_coordinator::{OperatorEntry, Progress};
 use corral_stack::{BotSpec, Stack, StackOptions, parse_profiles, plan_for, task_mix};
-use corral_teleop::percentile;
+use corral_wire::quantile::duration_quantile;
 
 use crate::role_args::UpArgs;
 
@@ -222,8 +222,8 @@ pub fn bot_line(r: &BotReport) -> String {
         r.operator_id,
         r.episodes.len(),
         r.sessions.len(),
-        fmt(percentile(&rtt, 50.0)),
-        fmt(percentile(&rtt, 99.0)),
+        fmt(duration_quantile(&rtt, 0.5)),
+        fmt(duration_quantile(&rtt, 0.99)),
         r.stop_reason
     )
 }

@@ -158,7 +158,7 @@ pub fn assign(
     }
     let elapsed = started.elapsed();
     times.sort();
-    let pct = |q: f64| times[((times.len() as f64 - 1.0) * q).round() as usize];
+    let pct = |q: f64| corral_wire::quantile::duration_quantile(&times, q).unwrap_or_default();
     Ok(AssignReport {
         operators,
         workers,

@@ -49,6 +49,7 @@ use std::fmt;
 use std::path::Path;
 
 use corral_plan::{Plan, PlanCount, PlanRow};
+use corral_wire::quantile::{median, quantile_sorted};
 use corral_wire::record::{ActionKind, ActionSpace, EpisodeOutcome};
 use corral_wire::teleop_to_worker::ActionPayload;
 use corral_wire::worker_to_archiver::EpisodeRecord;
@@ -1024,32 +1025,6 @@ pub fn wilson_interval(successes: u64, n: u64) -> Option<Interval> {
     })
 }
 
-/// Median of finite values (the mean of the middle two for an even count); `None` when empty.
-pub fn median(values: &[f64]) -> Option<f64> {
-    let mut sorted = values.to_vec();
-    sorted.sort_by(f64::total_cmp);
-    percentile_sorted(&sorted, 0.5)
-}
-
-/// The `q`-quantile (`q` in [0, 1]) of sorted values by linear interpolation between closest
-/// ranks; `None` when empty.
-pub fn percentile_sorted(sorted: &[f64], q: f64) -> Option<f64> {
-    let last = sorted.len().checked_sub(1)?;
-    // Index arithmetic on lengths far below 2^53.
-    #[allow(
-        clippy::cast_precision_loss,
-        clippy::cast_possible_truncation,
-        clippy::cast_sign_loss
-    )]
-    {
-        let position = q.clamp(0.0, 1.0) * last as f64;
-        let below = position.floor() as usize;
-        let above = (below + 1).min(last);
-        let fraction = position - below as f64;
-        Some(sorted[below] + (sorted[above] - sorted[below]) * fraction)
-    }
-}
-
 /// Robust z-scores: `0.6745 (x − median) / MAD`; when the MAD is zero, `(x − median) / (1.253314
 /// × mean absolute deviation)`; all zeros when every value is the same. Same length as `values`.
 pub fn robust_z_scores(values: &[f64]) -> Vec<f64> {
@@ -1185,8 +1160,8 @@ fn operator_row(operator_id: &str, episodes: &[&EpisodeMetrics]) -> OperatorRow 
         achieved_rate_hz: mean_of(clocked.iter().filter_map(|e| e.achieved_rate_hz)),
         nominal_rate_hz: mean_of(clocked.iter().map(|e| e.control_rate_hz)),
         lockstep_episodes: episodes.iter().filter(|e| e.lockstep).count() as u64,
-        latency_p50_ms: percentile_sorted(&latencies, 0.5),
-        latency_p99_ms: percentile_sorted(&latencies, 0.99),
+        latency_p50_ms: quantile_sorted(&latencies, 0.5),
+        latency_p99_ms: quantile_sorted(&latencies, 0.99),
         latency_samples: latencies.len() as u64,
         embodiments: episodes
             .iter()

@@ -8,6 +8,7 @@
 //! histograms of the pixel values scaled to `[0, 1]`.
 
 use corral_dataset::stats::DimStats;
+use corral_wire::quantile::quantile_sorted;
 use serde_json::{Value, json};
 
 /// The quantiles LeRobot stores, with their keys.
@@ -93,7 +94,13 @@ impl VectorStats {
             values.sort_by(f64::total_cmp);
         }
         for (key, q) in QUANTILES {
-            out.push((key, self.values.iter().map(|v| quantile(v, q)).collect()));
+            out.push((
+                key,
+                self.values
+                    .iter()
+                    .map(|v| quantile_sorted(v, q).unwrap_or(0.0))
+                    .collect(),
+            ));
         }
         Some(Summary { values: out, count })
     }
@@ -109,22 +116,6 @@ impl Summary {
         map.insert("count".into(), json!([self.count]));
         Value::Object(map)
     }
-}
-
-/// The `q`-quantile of sorted finite values, linearly interpolated; 0 for no values.
-pub fn quantile(sorted: &[f64], q: f64) -> f64 {
-    let Some(last) = sorted.len().checked_sub(1) else {
-        return 0.0;
-    };
-    // Ranks are far below 2^53: the conversions are exact.
-    #[allow(clippy::cast_precision_loss)]
-    let pos = q.clamp(0.0, 1.0) * last as f64;
-    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-    let lo = pos.floor() as usize;
-    let hi = (lo + 1).min(last);
-    #[allow(clippy::cast_precision_loss)]
-    let frac = pos - lo as f64;
-    sorted[lo] + (sorted[hi] - sorted[lo]) * frac
 }
 
 /// Per-channel statistics of RGB frames, from exact pixel histograms.
@@ -232,16 +223,6 @@ fn hist_quantile(hist: &[u64; 256], n: u64, q: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn quantiles_interpolate_like_numpy() {
-        let v = [1.0, 2.0, 3.0, 4.0, 10.0];
-        assert_eq!(quantile(&v, 0.5), 3.0);
-        // np.quantile([1, 2, 3, 4, 10], 0.9) = 4 + 0.6 * 6 = 7.6
-        assert!((quantile(&v, 0.9) - 7.6).abs() < 1e-12);
-        assert_eq!(quantile(&v, 0.0), 1.0);
-        assert_eq!(quantile(&[], 0.5), 0.0);
-    }
 
     #[test]
     fn vector_stats_match_direct_computation() {

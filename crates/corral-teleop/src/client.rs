@@ -974,7 +974,7 @@ impl Driver {
                 s.in_flight = None;
                 let mut sorted: Vec<Duration> = self.rtt_window.iter().copied().collect();
                 sorted.sort();
-                let p50 = crate::percentile(&sorted, 50.0);
+                let p50 = corral_wire::quantile::duration_quantile(&sorted, 0.5);
                 self.frame.hud.rtt_ms = Some(ms(rtt));
                 self.frame.hud.rtt_p50_ms = p50.map(ms);
                 self.frame.hud.latency_warning =

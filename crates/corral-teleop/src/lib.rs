@@ -27,28 +27,3 @@ pub mod terminal;
 
 pub use error::TeleopError;
 pub use input::{Mapper, Mapping, PadButton, PadState, UiCommand, key_from_browser_code};
-
-/// Percentile of a sample of durations (nearest rank); `None` for an empty sample.
-pub fn percentile(sorted: &[std::time::Duration], p: f64) -> Option<std::time::Duration> {
-    if sorted.is_empty() {
-        return None;
-    }
-    let rank = ((p / 100.0) * sorted.len() as f64).ceil() as usize;
-    Some(sorted[rank.clamp(1, sorted.len()) - 1])
-}
-
-#[cfg(test)]
-mod tests {
-    use super::percentile;
-    use std::time::Duration;
-
-    #[test]
-    fn nearest_rank_percentiles() {
-        let v: Vec<Duration> = (1..=100).map(Duration::from_micros).collect();
-        assert_eq!(percentile(&v, 50.0), Some(Duration::from_micros(50)));
-        assert_eq!(percentile(&v, 99.0), Some(Duration::from_micros(99)));
-        assert_eq!(percentile(&v, 100.0), Some(Duration::from_micros(100)));
-        assert_eq!(percentile(&v[..1], 99.0), Some(Duration::from_micros(1)));
-        assert_eq!(percentile(&[], 50.0), None);
-    }
-}

@@ -331,7 +331,8 @@ fn render_loop(
             }
             let mut sorted: Vec<Duration> = recent.iter().copied().collect();
             sorted.sort();
-            local.key_to_frame_ms = crate::percentile(&sorted, 50.0).map(|d| d.as_secs_f64() * 1e3);
+            local.key_to_frame_ms = corral_wire::quantile::duration_quantile(&sorted, 0.5)
+                .map(|d| d.as_secs_f64() * 1e3);
         }
         if shared.stop.load(Ordering::SeqCst) {
             return samples;

@@ -36,6 +36,7 @@ pub mod coordinator_to_client;
 pub mod coordinator_to_worker;
 mod error;
 pub mod provenance;
+pub mod quantile;
 pub mod record;
 pub mod rng;
 pub mod tasks;

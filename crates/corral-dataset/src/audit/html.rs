@@ -183,9 +183,9 @@ struct BoxStats {
 fn box_stats(values: &[f64]) -> Option<BoxStats> {
     let mut sorted: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
     sorted.sort_by(f64::total_cmp);
-    let q1 = super::percentile_sorted(&sorted, 0.25)?;
-    let median = super::percentile_sorted(&sorted, 0.5)?;
-    let q3 = super::percentile_sorted(&sorted, 0.75)?;
+    let q1 = corral_wire::quantile::quantile_sorted(&sorted, 0.25)?;
+    let median = corral_wire::quantile::quantile_sorted(&sorted, 0.5)?;
+    let q3 = corral_wire::quantile::quantile_sorted(&sorted, 0.75)?;
     let iqr = q3 - q1;
     let (fence_lo, fence_hi) = (q1 - 1.5 * iqr, q3 + 1.5 * iqr);
     let inside: Vec<f64> = sorted
