@@ -111,7 +111,11 @@ fn init_logging(verbose: u8, quiet: bool, file: Option<&std::path::Path>) {
     let default = match (verbose, quiet) {
         (0, true) => "warn",
         (0, false) => {
-            "warn,corral_cli=info,corral_worker=info,corral_coordinator=info,corral_archiver=info,corral_teleop=info"
+            // Every crate that runs a role or a client, including those the CLI's code moved
+            // into (a crate missing here logs only warnings).
+            "warn,corral_cli=info,corral_worker=info,corral_coordinator=info,corral_archiver=info,\
+             corral_teleop=info,corral_gateway=info,corral_bot=info,corral_stack=info,corral_replay=info,\
+             corral_bench=info"
         }
         (1, _) => "info",
         _ => "debug",
